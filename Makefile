@@ -1,0 +1,49 @@
+# rovertrack: two commands, both idempotent.
+#   make demo   set up .venv (and system libraries) and run the main job on the embedded default
+#   make test   set up, then lint, type checks and the whole test suite
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+# torch: the CPU build of this version lies on these machines' disk; a plain "torch" would
+# download a CUDA build of several GB.
+TORCH_VERSION ?= 2.13.0
+STAMP := $(VENV)/.installed
+PIP := $(BIN)/python -m pip --disable-pip-version-check -q
+
+.PHONY: demo test setup system-deps lint typecheck pytest bench clean
+
+demo: setup
+	$(BIN)/python -m rovertrack.demo
+
+test: setup system-deps-test lint typecheck pytest
+
+setup: system-deps $(STAMP)
+
+system-deps:
+	@bash scripts/system-deps.sh
+
+system-deps-test:
+	@bash scripts/system-deps.sh python3-mrcal
+
+$(STAMP): pyproject.toml Makefile
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(PIP) install --upgrade pip
+	$(PIP) install "torch==$(TORCH_VERSION)"
+	$(PIP) install -e ".[sim,raw,torch,dev]"
+	@touch $(STAMP)
+
+lint:
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+typecheck:
+	$(BIN)/mypy
+
+pytest:
+	$(BIN)/pytest -q
+
+bench: setup
+	$(BIN)/python bench/bench_camera_models.py --output docs/benchmarks.md
+
+clean:
+	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache .hypothesis

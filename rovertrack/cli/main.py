@@ -1,0 +1,68 @@
+"""The ``rovertrack`` command group.
+
+Sub-commands are imported lazily so that ``rovertrack --help`` stays fast and never imports
+open3d or torch. Every :class:`~rovertrack.errors.RovertrackError` becomes one line on stderr and
+exit code 2; anything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import Any
+
+import click
+
+from rovertrack import __version__
+
+# name -> (module, attribute, one-line help). Help text lives here so --help imports nothing.
+_COMMANDS: dict[str, tuple[str, str, str]] = {
+    "calib": ("rovertrack.cli.calib", "calib", "Inspect, convert and use camera models."),
+}
+
+EXIT_USAGE = 2
+
+
+class LazyGroup(click.Group):
+    """A click group whose sub-commands are imported only when used."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted([*super().list_commands(ctx), *_COMMANDS])
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name in _COMMANDS:
+            module, attr, _ = _COMMANDS[cmd_name]
+            cmd = getattr(importlib.import_module(module), attr)
+            assert isinstance(cmd, click.Command)
+            return cmd
+        return super().get_command(ctx, cmd_name)
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        rows = [(name, _COMMANDS[name][2]) for name in sorted(_COMMANDS)]
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
+    def invoke(self, ctx: click.Context) -> Any:
+        from rovertrack.errors import RovertrackError
+
+        try:
+            return super().invoke(ctx)
+        except RovertrackError as err:
+            click.echo(f"error: {err}", err=True)
+            ctx.exit(EXIT_USAGE)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="rovertrack")
+def cli() -> None:
+    """Re-run a planetary rover's target tracking offline on recorded traverses."""
+
+
+def main() -> None:
+    """Console-script entry point."""
+    cli(prog_name="rovertrack")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,45 @@
+"""The exception tree of rovertrack.
+
+Only *unexpected* conditions are exceptions: malformed files, wrong shapes, impossible
+requests.  Expected failures of a normal run (a lost track, an unreachable target) are
+returned as values with a status and a reason.
+
+The command line maps every :class:`RovertrackError` to a one-line message and a
+non-zero exit; any other exception is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "CalibrationError",
+    "DatasetError",
+    "FrameGraphError",
+    "RovertrackError",
+    "ShapeError",
+]
+
+
+class RovertrackError(Exception):
+    """Base class of every error rovertrack raises on purpose."""
+
+
+class ShapeError(RovertrackError, ValueError):
+    """An array had the wrong shape or dtype; the message names what was expected."""
+
+
+class CalibrationError(RovertrackError, ValueError):
+    """A camera model or calibration file is malformed, degenerate or unsupported.
+
+    The message names the file and the key or line where the problem is.
+    """
+
+
+class DatasetError(RovertrackError, ValueError):
+    """A traverse (manifest, table, image) is malformed or inconsistent."""
+
+
+class FrameGraphError(RovertrackError, KeyError):
+    """A frame is unknown or two frames are not connected in a frame graph."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
