@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike
 
 from rovertrack.calib.base import CameraModel, FloatArray, as_vector3
 from rovertrack.errors import CalibrationError, ShapeError
+from rovertrack.geometry.se3 import check_T
 
 __all__ = ["CAHV", "check_cahv_vectors", "rigid_parts"]
 
@@ -32,16 +33,9 @@ _PARALLEL_TOL = 1e-9
 
 
 def rigid_parts(T_new_from_old: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """Return ``(R, t)`` of a rigid 4x4 transform, checking shape and orthonormality."""
-    T = np.asarray(T_new_from_old, dtype=np.float64)
-    if T.shape != (4, 4):
-        msg = f"T_new_from_old: expected shape (4, 4), got {T.shape}"
-        raise ShapeError(msg)
-    R = T[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
-        msg = "T_new_from_old: rotation part is not a proper rotation (R R^T != I or det < 0)"
-        raise ShapeError(msg)
-    return R, T[:3, 3]
+    """Return ``(R, t)`` of a rigid 4x4 transform, checked by :func:`~rovertrack.geometry.check_T`."""
+    T = check_T(T_new_from_old, "T_new_from_old")
+    return T[:3, :3], T[:3, 3]
 
 
 def check_cahv_vectors(a: FloatArray, h: FloatArray, v: FloatArray, where: str = "") -> None:
