@@ -33,7 +33,7 @@ _PARALLEL_TOL = 1e-9
 
 
 def rigid_parts(T_new_from_old: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """Return ``(R, t)`` of a rigid 4x4 transform, checked by :func:`~rovertrack.geometry.check_T`."""
+    """Return ``(R, t)`` of a rigid 4x4 transform, checked by ``geometry.check_T``."""
     T = check_T(T_new_from_old, "T_new_from_old")
     return T[:3, :3], T[:3, 3]
 
