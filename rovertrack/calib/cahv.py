@@ -26,7 +26,7 @@ from rovertrack.calib.base import CameraModel, FloatArray, as_vector3
 from rovertrack.errors import CalibrationError, ShapeError
 from rovertrack.geometry.se3 import check_T
 
-__all__ = ["CAHV", "check_cahv_vectors", "rigid_parts"]
+__all__ = ["CAHV", "check_cahv_vectors", "check_image_size", "rigid_parts"]
 
 # Vectors closer than this to parallel (sine of the angle) make a model degenerate.
 _PARALLEL_TOL = 1e-9
@@ -59,7 +59,7 @@ def check_cahv_vectors(a: FloatArray, h: FloatArray, v: FloatArray, where: str =
         raise CalibrationError(msg)
 
 
-def _check_size(width: Any, height: Any) -> tuple[int, int]:
+def check_image_size(width: Any, height: Any) -> tuple[int, int]:
     try:
         w, h = int(width), int(height)
     except (TypeError, ValueError) as err:
@@ -108,7 +108,7 @@ class CAHV(CameraModel):
     def __post_init__(self) -> None:
         for name in ("c", "a", "h", "v"):
             object.__setattr__(self, name, as_vector3(getattr(self, name), name.upper()))
-        w, h = _check_size(self.width, self.height)
+        w, h = check_image_size(self.width, self.height)
         object.__setattr__(self, "width", w)
         object.__setattr__(self, "height", h)
         check_cahv_vectors(self.a, self.h, self.v)
@@ -281,3 +281,6 @@ class CAHV(CameraModel):
             "vs": self.vs,
             "vc": self.vc,
         }
+
+
+_check_size = check_image_size  # old private name, still used by sibling modules

@@ -1,0 +1,810 @@
+"""Stereo geometry: rectification of a camera pair, triangulation, disparity and depth.
+
+Conventions (see ``docs/conventions.md``):
+
+* A rectified pair is two :class:`~rovertrack.calib.cahv.CAHV` models with the same orientation
+  and the same camera matrix (one focal length, principal point at the image centre); their
+  centres are the original ones, so the baseline lies along the rectified x axis and a 3D point
+  has the same row ``v`` in both images.
+* Disparity is ``d = u_left - u_right`` in rectified pixels, positive for points in front, as
+  OpenCV's ``StereoSGBM.compute(left, right)`` returns it (divided by 16).
+* *Depth* is the distance along the rectified optical axis, ``z = f B / d``; *range* is the
+  distance along the ray from the left camera centre. Function names say which one they return.
+* A pixel without a valid answer gives NaN, never an exception: a rectified pixel that sees
+  nothing of the original image, a disparity that is not positive, rays that do not meet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rovertrack.calib.base import CameraModel, FloatArray, as_pixels
+from rovertrack.calib.cahv import CAHV
+from rovertrack.errors import CalibrationError, ShapeError
+
+__all__ = [
+    "RectifiedPair",
+    "Triangulation",
+    "depth_to_disparity",
+    "disparity_to_depth",
+    "disparity_to_points",
+    "disparity_to_range",
+    "rectify_pair",
+    "triangulate",
+]
+
+# A nominal range of infinity is evaluated at this distance, metres: for an entrance pupil that
+# moves by a centimetre (CAHVORE) the direction error is below 1e-9 rad.
+_FAR_M = 1e7
+# Camera centres closer than this (metres) are no stereo pair.
+_MIN_BASELINE_M = 1e-6
+# The baseline must make at least asin(0.25) ~ 14.5 deg with the mean viewing direction.
+_MIN_SIN_BASELINE_AXIS = 0.25
+# Rays closer to parallel than this (1 - cos^2 of their angle, i.e. ~1e-6 rad) do not meet.
+_MIN_SIN2_RAYS = 1e-12
+# fov="inside" keeps the remap tables this far (px) inside the original pixel centres, so that
+# rounding (float64 -> float32 tables) never puts an entry past the border.
+_EDGE_MARGIN_PX = 1e-6
+# Remap tables are computed in chunks of this many pixels to bound the memory of the projection.
+_CHUNK = 1 << 18
+
+Which = Literal["left", "right"]
+Fov = Literal["inside", "all"]
+
+
+# --------------------------------------------------------------------------- helpers
+def _centre_and_axis(model: CameraModel, name: str) -> tuple[FloatArray, FloatArray]:
+    """Camera centre and unit optical axis of ``model`` in its frame.
+
+    JPL models have ``c`` and ``a``; a pinhole model has ``T_frame_from_cam``; any other model
+    gives the ray of its central pixel.
+    """
+    c: Any = getattr(model, "c", None)
+    a: Any = getattr(model, "a", None)
+    if c is None or a is None:
+        T = getattr(model, "T_frame_from_cam", None)
+        if T is not None:
+            Tm = np.asarray(T, dtype=np.float64)
+            c, a = Tm[:3, 3], Tm[:3, 2]
+        else:
+            o, d = model.unproject([(model.width - 1) / 2.0, (model.height - 1) / 2.0])
+            c, a = o, d
+    c = np.asarray(c, dtype=np.float64).reshape(3)
+    a = np.asarray(a, dtype=np.float64).reshape(3)
+    na = float(np.linalg.norm(a))
+    if not (np.all(np.isfinite(c)) and np.isfinite(na) and na > 0):
+        msg = f"{name}: no finite camera centre and optical axis (got C={c}, A={a})"
+        raise CalibrationError(msg)
+    return c, a / na
+
+
+def _boundary_pixels(width: int, height: int, step: float = 1.0) -> FloatArray:
+    """Pixel centres along the image border (u = 0 .. width-1, v = 0 .. height-1), (N, 2)."""
+    u = np.append(np.arange(0.0, width - 1, step), width - 1.0)
+    v = np.append(np.arange(0.0, height - 1, step), height - 1.0)
+    top = np.column_stack([u, np.zeros_like(u)])
+    bottom = np.column_stack([u, np.full_like(u, height - 1.0)])
+    left = np.column_stack([np.zeros_like(v), v])
+    right = np.column_stack([np.full_like(v, width - 1.0), v])
+    return np.concatenate([top, bottom, left, right])
+
+
+def _rect_points(R: FloatArray, c: FloatArray, xy: FloatArray, range_m: float) -> FloatArray:
+    """Points at ``range_m`` along the rays of normalised rectified coordinates ``xy`` (N, 2)."""
+    d = np.column_stack([xy, np.ones(len(xy))]) @ R.T
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    r = _FAR_M if np.isinf(range_m) else range_m
+    return c + r * d
+
+
+def _in_image(model: CameraModel, points: FloatArray) -> NDArray[np.bool_]:
+    """True where ``points`` project inside ``model``'s pixel centres, less a margin."""
+    uv = model.project(points)
+    m = _EDGE_MARGIN_PX
+    with np.errstate(invalid="ignore"):
+        return (
+            (uv[:, 0] >= m)
+            & (uv[:, 0] <= model.width - 1.0 - m)
+            & (uv[:, 1] >= m)
+            & (uv[:, 1] <= model.height - 1.0 - m)
+        )
+
+
+def _chebyshev_scales(
+    model: CameraModel, R: FloatArray, c: FloatArray, half: FloatArray, range_m: float
+) -> FloatArray:
+    """Scale ``1/f`` at which each border pixel of ``model`` meets the rectified image border.
+
+    The rectified pixel-centre rectangle at scale ``a`` spans ``|x| <= a cx, |y| <= a cy`` in
+    normalised coordinates; a border pixel at ``(x, y)`` lies on it for
+    ``a = max(|x| / cx, |y| / cy)``. Rays that do not point forward give ``inf``.
+    """
+    o, d = model.unproject(_boundary_pixels(model.width, model.height))
+    r = _FAR_M if np.isinf(range_m) else range_m
+    q = (o + r * d - c) @ R  # rectified-frame coordinates
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xy = q[:, :2] / q[:, 2:3]
+        s = np.max(np.abs(xy) / half, axis=1)
+    s[~(q[:, 2] > 0) | ~np.isfinite(s)] = np.inf
+    return s
+
+
+def _fit_inverse_focal(
+    originals: tuple[CameraModel, CameraModel],
+    centres: tuple[FloatArray, FloatArray],
+    R: FloatArray,
+    width: int,
+    height: int,
+    fov: str,
+    range_m: float,
+) -> float:
+    """``1 / focal_px`` of the rectified pair for ``fov`` ("inside" or "all")."""
+    half = np.array([max((width - 1) / 2.0, 0.5), max((height - 1) / 2.0, 0.5)])
+    scales = [
+        _chebyshev_scales(m, R, c, half, range_m) for m, c in zip(originals, centres, strict=True)
+    ]
+    if fov == "all":
+        a_out = max(float(np.max(s)) for s in scales)
+        if not np.isfinite(a_out):
+            msg = (
+                "fov='all': an original image reaches 90 deg or more from the rectified "
+                "axis; no pinhole image can hold it (use fov='inside')"
+            )
+            raise CalibrationError(msg)
+        return a_out
+
+    # "inside": the largest rectified image whose border pixels all map inside both originals.
+    # The first guess from the original borders is refined by bisection on the exact test.
+    border = _boundary_pixels(width, height) - np.array([(width - 1) / 2.0, (height - 1) / 2.0])
+
+    def fits(a: float) -> bool:
+        return all(
+            bool(np.all(_in_image(m, _rect_points(R, c, border * a, range_m))))
+            for m, c in zip(originals, centres, strict=True)
+        )
+
+    a0 = min(float(np.min(s)) for s in scales)
+    if not np.isfinite(a0) or a0 <= 0:
+        a0 = 1.0 / max(width, height)
+    lo, hi = 0.5 * a0, 1.01 * a0
+    for _ in range(40):
+        if fits(lo):
+            break
+        lo *= 0.5
+    else:
+        msg = (
+            "rectify_pair: the rectified optical axis (mean of the two axes) falls outside an "
+            "original image; the cameras share no field of view"
+        )
+        raise CalibrationError(msg)
+    for _ in range(20):
+        if not fits(hi):
+            break
+        lo, hi = hi, 2.0 * hi
+    for _ in range(52):
+        mid = 0.5 * (lo + hi)
+        if fits(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+# --------------------------------------------------------------------------- rectification
+@dataclass(frozen=True, eq=False, repr=False)
+class RectifiedPair:
+    """A rectified stereo pair: two CAHV models with aligned rows, and the remap to them.
+
+    Attributes
+    ----------
+    left, right : CAHV
+        Rectified models: same orientation and camera matrix, the original centres.
+    original_left, original_right : CameraModel
+        The models the pair was rectified from.
+    baseline_m : float
+        Distance between the camera centres, metres.
+    focal_px : float
+        Focal length of both rectified models, pixels.
+    T_frame_from_rect : (4, 4) ndarray of float64
+        Pose of the rectified left camera (x along the baseline, y down, z forward, origin at
+        the left centre) in the models' frame.
+    nominal_range_m : float
+        Range along the rectified rays at which a non-central original model (CAHVORE) is
+        evaluated for the remap tables; ``inf`` for directions only. Central models do not
+        depend on it.
+    """
+
+    left: CAHV
+    right: CAHV
+    original_left: CameraModel
+    original_right: CameraModel
+    baseline_m: float
+    focal_px: float
+    T_frame_from_rect: FloatArray
+    nominal_range_m: float = np.inf
+    _tables: dict[str, tuple[NDArray[np.float32], NDArray[np.float32]]] = field(
+        default_factory=dict, init=False, repr=False
+    )
+
+    @property
+    def frame(self) -> str | None:
+        """Reference frame of the models."""
+        return self.left.frame
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """``(width, height)`` of the rectified images, pixels."""
+        return self.left.image_size
+
+    def remap_tables(
+        self, which: Which = "left"
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """Tables for ``cv2.remap`` from an original image to its rectified image.
+
+        For each rectified pixel, its ray from the rectified model is projected by the original
+        model (which applies the distortion). The original is evaluated at the point
+        ``nominal_range_m`` along the ray from the camera centre (for central models any range
+        gives the same table).
+
+        Parameters
+        ----------
+        which : {"left", "right"}
+
+        Returns
+        -------
+        map_x, map_y : (H, W) ndarray of float32, read-only
+            Original ``u`` and ``v`` of each rectified pixel; NaN where the ray does not project
+            (``cv2.remap`` then writes its border value there).
+        """
+        if which not in ("left", "right"):
+            msg = f"which: expected 'left' or 'right', got {which!r}"
+            raise ValueError(msg)
+        cached = self._tables.get(which)
+        if cached is not None:
+            return cached
+        rect, orig = (
+            (self.left, self.original_left)
+            if which == "left"
+            else (self.right, self.original_right)
+        )
+        R = self.T_frame_from_rect[:3, :3]
+        w, h = rect.width, rect.height
+        xy = (rect.pixel_grid() - np.array([(w - 1) / 2.0, (h - 1) / 2.0])) / self.focal_px
+        uv = np.empty((len(xy), 2))
+        for i in range(0, len(xy), _CHUNK):
+            pts = _rect_points(R, rect.c, xy[i : i + _CHUNK], self.nominal_range_m)
+            uv[i : i + _CHUNK] = orig.project(pts)
+        map_x = uv[:, 0].astype(np.float32).reshape(h, w)
+        map_y = uv[:, 1].astype(np.float32).reshape(h, w)
+        map_x.setflags(write=False)
+        map_y.setflags(write=False)
+        self._tables[which] = (map_x, map_y)
+        return map_x, map_y
+
+    def rectify_images(
+        self,
+        img_left: NDArray[Any],
+        img_right: NDArray[Any],
+        *,
+        interpolation: int | None = None,
+        border_value: float = 0.0,
+    ) -> tuple[NDArray[Any], NDArray[Any]]:
+        """Resample both original images into the rectified geometry.
+
+        Parameters
+        ----------
+        img_left, img_right : (H, W) or (H, W, C) ndarray
+            Original images, of the original models' sizes; any dtype ``cv2.remap`` takes.
+        interpolation : int, optional
+            An OpenCV interpolation flag; ``cv2.INTER_LINEAR`` by default.
+        border_value : float
+            Value of rectified pixels that see nothing of the original image.
+
+        Returns
+        -------
+        rect_left, rect_right : ndarray
+            Rectified images of shape ``(H, W[, C])`` (the rectified size), same dtype.
+        """
+        import cv2  # imported here: the camera models do not need OpenCV
+
+        flag = cv2.INTER_LINEAR if interpolation is None else interpolation
+        out = []
+        for name, img, orig in (
+            ("img_left", img_left, self.original_left),
+            ("img_right", img_right, self.original_right),
+        ):
+            arr = np.asarray(img)
+            if arr.ndim not in (2, 3) or arr.shape[:2] != (orig.height, orig.width):
+                msg = (
+                    f"{name}: expected an image of shape ({orig.height}, {orig.width}[, C]), "
+                    f"got {arr.shape}"
+                )
+                raise ShapeError(msg)
+            map_x, map_y = self.remap_tables("left" if name == "img_left" else "right")
+            out.append(
+                cv2.remap(
+                    arr,
+                    map_x,
+                    map_y,
+                    flag,
+                    borderMode=cv2.BORDER_CONSTANT,
+                    borderValue=border_value,
+                )
+            )
+        return out[0], out[1]
+
+    def __repr__(self) -> str:
+        w, h = self.image_size
+        return (
+            f"<RectifiedPair {w}x{h} baseline={self.baseline_m:.4g} m "
+            f"focal={self.focal_px:.6g} px frame={self.frame!r}>"
+        )
+
+
+def rectify_pair(
+    left: CameraModel,
+    right: CameraModel,
+    *,
+    width: int | None = None,
+    height: int | None = None,
+    fov: Fov = "inside",
+    nominal_range_m: float = np.inf,
+) -> RectifiedPair:
+    """Rectify a stereo pair: two CAHV models whose image rows are aligned.
+
+    The common orientation has x along the baseline ``C_right - C_left``, z the mean of the two
+    optical axes made perpendicular to x, and ``y = z x x``. Both models get the camera matrix
+    ``[[f, 0, (W-1)/2], [0, f, (H-1)/2], [0, 0, 1]]`` and keep their centres.
+
+    Parameters
+    ----------
+    left, right : CameraModel
+        Any two models (CAHV, CAHVOR, CAHVORE, pinhole) in the same frame.
+    width, height : int, optional
+        Size of the rectified images; the left original's size by default.
+    fov : {"inside", "all"}
+        ``"inside"``: the widest field of view (smallest focal length) such that every
+        rectified pixel centre of both images maps inside the original pixel centres
+        (``0 <= u <= W-1``, ``0 <= v <= H-1``), so no rectified pixel lacks data and bilinear
+        interpolation never reads past the border. ``"all"``: the smallest field of view
+        that holds every pixel of both originals (impossible beyond 90 deg off-axis).
+    nominal_range_m : float
+        Range along the rectified rays at which non-central models are evaluated (for the
+        field of view and the remap tables); ``inf`` (default) uses directions only.
+
+    Returns
+    -------
+    RectifiedPair
+
+    Raises
+    ------
+    CalibrationError
+        If the models are in different frames, the baseline is (nearly) zero, the optical axes
+        are 90 deg or more apart, the baseline is within ~15 deg of the viewing direction, or the
+        cameras share no field of view.
+
+    Examples
+    --------
+    >>> K = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
+    >>> T = np.eye(4); T[0, 3] = 0.2
+    >>> pair = rectify_pair(CAHV.from_intrinsics(K, np.eye(4), width=640, height=480),
+    ...                     CAHV.from_intrinsics(K, T, width=640, height=480))
+    >>> round(pair.baseline_m, 6), round(pair.focal_px, 3)
+    (0.2, 500.0)
+    """
+    if fov not in ("inside", "all"):
+        msg = f"fov: expected 'inside' or 'all', got {fov!r}"
+        raise ValueError(msg)
+    if not (nominal_range_m > 0):
+        msg = f"nominal_range_m: expected a positive range in metres or inf, got {nominal_range_m}"
+        raise ValueError(msg)
+    if left.frame != right.frame:
+        msg = f"rectify_pair: models in different frames ({left.frame!r} and {right.frame!r})"
+        raise CalibrationError(msg)
+    c_l, a_l = _centre_and_axis(left, "left")
+    c_r, a_r = _centre_and_axis(right, "right")
+    b = c_r - c_l
+    baseline = float(np.linalg.norm(b))
+    if baseline < _MIN_BASELINE_M:
+        msg = f"rectify_pair: baseline {baseline:.3g} m is (nearly) zero; no stereo pair"
+        raise CalibrationError(msg)
+    cos_axes = float(np.dot(a_l, a_r))
+    if cos_axes <= 0.0:
+        angle = np.degrees(np.arccos(np.clip(cos_axes, -1.0, 1.0)))
+        msg = f"rectify_pair: optical axes are {angle:.1f} deg apart (at most 90 deg allowed)"
+        raise CalibrationError(msg)
+    x = b / baseline
+    z_mean = (a_l + a_r) / np.linalg.norm(a_l + a_r)
+    z = z_mean - np.dot(z_mean, x) * x
+    nz = float(np.linalg.norm(z))
+    if nz < _MIN_SIN_BASELINE_AXIS:
+        angle = np.degrees(np.arcsin(min(nz, 1.0)))
+        msg = (
+            f"rectify_pair: the baseline is {angle:.1f} deg from the viewing direction "
+            f"(at least {np.degrees(np.arcsin(_MIN_SIN_BASELINE_AXIS)):.1f} deg needed)"
+        )
+        raise CalibrationError(msg)
+    z /= nz
+    R = np.column_stack([x, np.cross(z, x), z])
+
+    w = left.width if width is None else width
+    h = left.height if height is None else height
+    if not (
+        isinstance(w, int | np.integer) and isinstance(h, int | np.integer) and w > 0 and h > 0
+    ):
+        msg = f"rectify_pair: image size: expected two positive integers, got {w!r} x {h!r}"
+        raise CalibrationError(msg)
+    w, h = int(w), int(h)
+
+    a = _fit_inverse_focal((left, right), (c_l, c_r), R, w, h, fov, nominal_range_m)
+    f = 1.0 / a
+    K = np.array([[f, 0.0, (w - 1) / 2.0], [0.0, f, (h - 1) / 2.0], [0.0, 0.0, 1.0]])
+    T_l = np.eye(4)
+    T_l[:3, :3], T_l[:3, 3] = R, c_l
+    T_r = T_l.copy()
+    T_r[:3, 3] = c_r
+    T_l.setflags(write=False)
+    return RectifiedPair(
+        left=CAHV.from_intrinsics(K, T_l, width=w, height=h, frame=left.frame),
+        right=CAHV.from_intrinsics(K, T_r, width=w, height=h, frame=left.frame),
+        original_left=left,
+        original_right=right,
+        baseline_m=baseline,
+        focal_px=f,
+        T_frame_from_rect=T_l,
+        nominal_range_m=float(nominal_range_m),
+    )
+
+
+# --------------------------------------------------------------------------- triangulation
+@dataclass(frozen=True, eq=False, repr=False)
+class Triangulation:
+    """3D points triangulated from pixel pairs, with their uncertainty.
+
+    Every array has the leading shape ``S`` of the pixels given (``(N,)`` for ``(N, 2)``);
+    float values are NaN where ``valid`` is False.
+
+    Attributes
+    ----------
+    points : (S..., 3) ndarray of float64, metres in the models' frame
+    range_m : (S...) ndarray of float64
+        Distance from the origin of the left pixel's ray (the left camera centre for a central
+        model) to the point, metres.
+    range_sigma_m : (S...) ndarray of float64
+        Standard deviation of ``range_m`` (first order, from ``covariance``), metres.
+    covariance : (S..., 3, 3) ndarray of float64
+        ``sigma_px**2 (J^T J)^-1`` with ``J`` the stacked (4, 3) Jacobian of both projections,
+        square metres.
+    reprojection_error_px : (S...) ndarray of float64
+        ``sqrt((|r_left|^2 + |r_right|^2) / 2)``: the RMS over the two images of the distance
+        between the measured pixel and the projection of the point.
+    ray_gap_m : (S...) ndarray of float64
+        Distance between the two rays at their closest approach, metres.
+    valid : (S...) ndarray of bool
+    reason : (S...) ndarray of str
+        ``"ok"``, ``"no_ray"`` (a pixel outside its model's domain or NaN), ``"parallel"``
+        (rays within ~1e-6 rad), ``"diverging"`` (the rays meet behind a camera),
+        ``"behind_camera"`` (the refined point does not project into both images) or
+        ``"singular"`` (the Jacobian has no full rank).
+    """
+
+    points: FloatArray
+    range_m: FloatArray
+    range_sigma_m: FloatArray
+    covariance: FloatArray
+    reprojection_error_px: FloatArray
+    ray_gap_m: FloatArray
+    valid: NDArray[np.bool_]
+    reason: NDArray[np.str_]
+
+    def __len__(self) -> int:
+        return int(self.valid.size)
+
+    def __repr__(self) -> str:
+        return f"<Triangulation {self.valid.size} points, {int(self.valid.sum())} valid>"
+
+
+def _stacked_residuals(
+    left: CameraModel, right: CameraModel, X: FloatArray, ql: FloatArray, qr: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Residuals (M, 4) = projections - measurements and their Jacobian (M, 4, 3)."""
+    ul, jl = left.project_jacobian(X)
+    ur, jr = right.project_jacobian(X)
+    return np.concatenate([ul - ql, ur - qr], axis=1), np.concatenate([jl, jr], axis=1)
+
+
+def _well_conditioned(A: FloatArray) -> NDArray[np.bool_]:
+    """True where the (M, 3, 3) matrices are finite and invertible to working precision."""
+    ok = np.all(np.isfinite(A), axis=(1, 2))
+    cond = np.full(len(A), np.inf)
+    if np.any(ok):
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            cond[ok] = np.linalg.cond(A[ok])
+    return np.asarray(ok & np.isfinite(cond) & (cond < 1e14), dtype=np.bool_)
+
+
+def triangulate(
+    left: CameraModel,
+    right: CameraModel,
+    pixels_left: ArrayLike,
+    pixels_right: ArrayLike,
+    *,
+    sigma_px: float = 0.3,
+    iterations: int = 10,
+) -> Triangulation:
+    """Triangulate pixel pairs into 3D points, with their covariance.
+
+    The start is the midpoint of the two rays' closest approach (rays from ``unproject``, so
+    non-central models work); a few Gauss-Newton steps then minimise the reprojection error in
+    both images with the models' ``project_jacobian`` (a step is kept only where it lowers the
+    error).
+
+    Parameters
+    ----------
+    left, right : CameraModel
+        The two cameras, in the same frame (original or rectified models).
+    pixels_left, pixels_right : (..., 2) array_like of float64
+        Matching pixels ``(u, v)``, the same shape.
+    sigma_px : float
+        Standard deviation of each pixel coordinate, pixels (for the covariance).
+    iterations : int
+        Most Gauss-Newton steps.
+
+    Returns
+    -------
+    Triangulation
+        Points in the models' frame; an invalid pair is a value (``valid`` False, a
+        ``reason``, NaN numbers), not an exception.
+
+    Raises
+    ------
+    ShapeError
+        If a pixel array is not ``(..., 2)`` or the two shapes differ.
+    CalibrationError
+        If the models are in different frames.
+
+    Examples
+    --------
+    >>> K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    >>> T = np.eye(4); T[0, 3] = 0.2
+    >>> cl = CAHV.from_intrinsics(K, np.eye(4), width=640, height=480)
+    >>> cr = CAHV.from_intrinsics(K, T, width=640, height=480)
+    >>> tri = triangulate(cl, cr, [[345.0, 250.0]], [[325.0, 250.0]])
+    >>> tri.points.round(9).tolist(), tri.valid.tolist()
+    ([[0.25, 0.1, 5.0]], [True])
+    """
+    ql, lead = as_pixels(pixels_left, "pixels_left")
+    qr, lead_r = as_pixels(pixels_right, "pixels_right")
+    if lead_r != lead:
+        msg = f"pixels_right: expected the shape of pixels_left {(*lead, 2)}, got {(*lead_r, 2)}"
+        raise ShapeError(msg)
+    if not (np.isfinite(sigma_px) and sigma_px > 0):
+        msg = f"sigma_px: expected a positive number of pixels, got {sigma_px}"
+        raise ValueError(msg)
+    if left.frame != right.frame:
+        msg = f"triangulate: models in different frames ({left.frame!r} and {right.frame!r})"
+        raise CalibrationError(msg)
+    n = len(ql)
+    reason = np.full(n, "ok", dtype="<U13")
+
+    # Midpoint of the closest approach of o1 + s d1 and o2 + t d2.
+    o1, d1 = left.unproject(ql)
+    o2, d2 = right.unproject(qr)
+    w = o1 - o2
+    b = np.einsum("ij,ij->i", d1, d2)
+    e1 = np.einsum("ij,ij->i", d1, w)
+    e2 = np.einsum("ij,ij->i", d2, w)
+    den = 1.0 - b * b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (b * e2 - e1) / den
+        t = (e2 - b * e1) / den
+    no_ray = ~(np.all(np.isfinite(d1), axis=1) & np.all(np.isfinite(d2), axis=1))
+    no_ray |= ~(np.all(np.isfinite(o1), axis=1) & np.all(np.isfinite(o2), axis=1))
+    reason[no_ray] = "no_ray"
+    with np.errstate(invalid="ignore"):
+        parallel = ~no_ray & ~(den > _MIN_SIN2_RAYS)
+        reason[parallel] = "parallel"
+        diverging = (reason == "ok") & ~((s > 0) & (t > 0))
+    reason[diverging] = "diverging"
+    p1 = o1 + s[:, None] * d1
+    p2 = o2 + t[:, None] * d2
+    gap = np.linalg.norm(p1 - p2, axis=1)
+    X = 0.5 * (p1 + p2)
+
+    # Gauss-Newton on the stacked reprojection error.
+    act = np.flatnonzero(reason == "ok")
+    Xa, qla, qra = X[act], ql[act], qr[act]
+    r, J = _stacked_residuals(left, right, Xa, qla, qra)
+    cost = np.einsum("ij,ij->i", r, r)
+    for _ in range(max(int(iterations), 0)):
+        JtJ = np.einsum("nki,nkj->nij", J, J)
+        Jtr = np.einsum("nki,nk->ni", J, r)
+        ok = _well_conditioned(JtJ) & np.isfinite(cost)
+        if not np.any(ok):
+            break
+        delta = np.zeros_like(Xa)
+        delta[ok] = -np.linalg.solve(JtJ[ok], Jtr[ok][..., None])[..., 0]
+        Xn = Xa + delta
+        rn, Jn = _stacked_residuals(left, right, Xn, qla, qra)
+        cn = np.einsum("ij,ij->i", rn, rn)
+        with np.errstate(invalid="ignore"):
+            better = ok & (cn < cost)
+        Xa[better], r[better], J[better], cost[better] = (
+            Xn[better],
+            rn[better],
+            Jn[better],
+            cn[better],
+        )
+        step = np.linalg.norm(delta[better], axis=1)
+        if np.all(step <= 1e-12 * (1.0 + np.linalg.norm(Xa[better], axis=1))):
+            break
+
+    # Uncertainty and final checks at the refined points.
+    JtJ = np.einsum("nki,nkj->nij", J, J)
+    ok = _well_conditioned(JtJ)
+    cov = np.full((len(act), 3, 3), np.nan)
+    cov[ok] = sigma_px**2 * np.linalg.inv(JtJ[ok])
+    with np.errstate(invalid="ignore"):
+        projects = np.isfinite(cost)
+        ahead = (np.einsum("ij,ij->i", Xa - o1[act], d1[act]) > 0) & (
+            np.einsum("ij,ij->i", Xa - o2[act], d2[act]) > 0
+        )
+    sub = reason[act]
+    sub[~(projects & ahead)] = "behind_camera"
+    sub[(sub == "ok") & ~ok] = "singular"
+    reason[act] = sub
+
+    valid = reason == "ok"
+    points = np.full((n, 3), np.nan)
+    points[act] = Xa
+    covariance = np.full((n, 3, 3), np.nan)
+    covariance[act] = cov
+    rep = np.full(n, np.nan)
+    rep[act] = np.sqrt(cost / 2.0)
+    vec = points - o1
+    rng = np.linalg.norm(vec, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = vec / rng[:, None]
+        rng_sigma = np.sqrt(np.einsum("ni,nij,nj->n", u, covariance, u))
+    gap_out = np.where(valid, gap, np.nan)
+    points[~valid] = np.nan
+    covariance[~valid] = np.nan
+    rep[~valid] = np.nan
+    rng[~valid] = np.nan
+    rng_sigma[~valid] = np.nan
+    return Triangulation(
+        points=points.reshape(*lead, 3),
+        range_m=rng.reshape(lead),
+        range_sigma_m=rng_sigma.reshape(lead),
+        covariance=covariance.reshape(*lead, 3, 3),
+        reprojection_error_px=rep.reshape(lead),
+        ray_gap_m=gap_out.reshape(lead),
+        valid=valid.reshape(lead),
+        reason=reason.reshape(lead),
+    )
+
+
+# --------------------------------------------------------------------------- disparity
+def _check_fb(focal_px: float, baseline_m: float) -> float:
+    if not (np.isfinite(focal_px) and focal_px > 0):
+        msg = f"focal_px: expected a positive focal length in pixels, got {focal_px}"
+        raise ValueError(msg)
+    if not (np.isfinite(baseline_m) and baseline_m > 0):
+        msg = f"baseline_m: expected a positive baseline in metres, got {baseline_m}"
+        raise ValueError(msg)
+    return float(focal_px) * float(baseline_m)
+
+
+def _reciprocal_fb(x: ArrayLike, fb: float) -> FloatArray:
+    arr = np.asarray(x, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(np.isfinite(arr) & (arr > 0), fb / arr, np.nan)
+    return np.asarray(out, dtype=np.float64)
+
+
+def disparity_to_depth(disparity: ArrayLike, focal_px: float, baseline_m: float) -> FloatArray:
+    """Depth along the rectified optical axis of a disparity: ``z = f B / d``.
+
+    Parameters
+    ----------
+    disparity : array_like of float, pixels
+        ``u_left - u_right`` in rectified images (OpenCV's SGBM output divided by 16).
+    focal_px : float
+        Rectified focal length, pixels.
+    baseline_m : float
+        Baseline, metres.
+
+    Returns
+    -------
+    depth_m : ndarray of float64, the shape of ``disparity``
+        NaN where the disparity is not positive and finite.
+
+    Examples
+    --------
+    >>> disparity_to_depth([50.0, 0.0, -1.0], 1000.0, 0.2).tolist()
+    [4.0, nan, nan]
+    """
+    return _reciprocal_fb(disparity, _check_fb(focal_px, baseline_m))
+
+
+def depth_to_disparity(depth_m: ArrayLike, focal_px: float, baseline_m: float) -> FloatArray:
+    """Disparity of a depth along the rectified optical axis: ``d = f B / z``.
+
+    Parameters
+    ----------
+    depth_m : array_like of float, metres
+    focal_px : float
+        Rectified focal length, pixels.
+    baseline_m : float
+        Baseline, metres.
+
+    Returns
+    -------
+    disparity : ndarray of float64, pixels, the shape of ``depth_m``
+        NaN where the depth is not positive and finite.
+    """
+    return _reciprocal_fb(depth_m, _check_fb(focal_px, baseline_m))
+
+
+def _rect_depth_and_xy(pair: RectifiedPair, disparity_map: ArrayLike) -> tuple[FloatArray, ...]:
+    d = np.asarray(disparity_map, dtype=np.float64)
+    w, h = pair.image_size
+    if d.shape != (h, w):
+        msg = f"disparity_map: expected shape ({h}, {w}) (the rectified image), got {d.shape}"
+        raise ShapeError(msg)
+    z = disparity_to_depth(d, pair.focal_px, pair.baseline_m)
+    x = (np.arange(w, dtype=np.float64) - (w - 1) / 2.0) / pair.focal_px
+    y = (np.arange(h, dtype=np.float64) - (h - 1) / 2.0) / pair.focal_px
+    return z, x[None, :], y[:, None]
+
+
+def disparity_to_points(pair: RectifiedPair, disparity_map: ArrayLike) -> FloatArray:
+    """3D points of a disparity map of the rectified left image, in the models' frame.
+
+    The depth ``z = f B / d`` is along the rectified optical axis; the point is
+    ``C_left + R_rect (x z, y z, z)`` with ``(x, y)`` the normalised pixel coordinates.
+
+    Parameters
+    ----------
+    pair : RectifiedPair
+    disparity_map : (H, W) array_like of float, pixels
+        ``u_left - u_right`` for each pixel of the rectified left image.
+
+    Returns
+    -------
+    points : (H, W, 3) ndarray of float64, metres in ``pair.frame``
+        NaN where the disparity is not positive and finite.
+
+    Raises
+    ------
+    ShapeError
+        If ``disparity_map`` is not of the rectified image size.
+    """
+    z, x, y = _rect_depth_and_xy(pair, disparity_map)
+    p_rect = np.stack([x * z, y * z, z], axis=-1)
+    T = pair.T_frame_from_rect
+    return np.asarray(p_rect @ T[:3, :3].T + T[:3, 3], dtype=np.float64)
+
+
+def disparity_to_range(pair: RectifiedPair, disparity_map: ArrayLike) -> FloatArray:
+    """Range (distance along the ray from the left centre) of a rectified disparity map.
+
+    ``range = z sqrt(1 + x^2 + y^2)`` with the depth ``z = f B / d`` and ``(x, y)`` the
+    normalised pixel coordinates; the norm of :func:`disparity_to_points` less ``C_left``.
+
+    Returns
+    -------
+    range_m : (H, W) ndarray of float64, metres
+        NaN where the disparity is not positive and finite.
+
+    Raises
+    ------
+    ShapeError
+        If ``disparity_map`` is not of the rectified image size.
+    """
+    z, x, y = _rect_depth_and_xy(pair, disparity_map)
+    return np.asarray(z * np.sqrt(1.0 + x * x + y * y), dtype=np.float64)
