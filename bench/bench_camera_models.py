@@ -9,7 +9,8 @@ Target (issue 2): CAHVOR project of 1M points under 150 ms.
 
 Usage::
 
-    .venv/bin/python bench/bench_camera_models.py [--points N] [--repeat K] [--output docs/benchmarks.md]
+    .venv/bin/python bench/bench_camera_models.py [--points N] [--repeat K] \
+        [--output docs/benchmarks.md]
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -92,7 +94,13 @@ def models() -> dict[str, tuple[CameraModel, str | None]]:
         )
     out["OpenCV pinhole, 5 coeffs"] = (
         PinholeModel(
-            f, f, 511.5, 511.5, distortion=(-0.25, 0.08, 1e-4, -2e-4, -0.01), width=1024, height=1024
+            f,
+            f,
+            511.5,
+            511.5,
+            distortion=(-0.25, 0.08, 1e-4, -2e-4, -0.01),
+            width=1024,
+            height=1024,
         ),
         None,
     )
@@ -165,7 +173,9 @@ def mrcal_times(text: str, n: int, repeat: int) -> dict[str, float] | None:
     return parsed
 
 
-def opencv_times(model: PinholeModel, pts: np.ndarray, px: np.ndarray, repeat: int) -> dict[str, float]:
+def opencv_times(
+    model: PinholeModel, pts: np.ndarray, px: np.ndarray, repeat: int
+) -> dict[str, float]:
     """cv2.projectPoints and cv2.undistortPointsIter on the same points."""
     import cv2
 
@@ -177,11 +187,17 @@ def opencv_times(model: PinholeModel, pts: np.ndarray, px: np.ndarray, repeat: i
     obj = pts.reshape(-1, 1, 3)
     img = px.reshape(-1, 1, 2)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+    undistort_iter = getattr(cv2, "undistortPointsIter")  # noqa: B009 (missing from cv2 stubs)
+
+    def project() -> object:
+        return cv2.projectPoints(obj, rvec, tvec, K, dist)
+
+    def unproject() -> object:
+        return undistort_iter(img, K, dist, None, None, crit)
+
     return {
-        "project_ms": _median_ms(lambda: cv2.projectPoints(obj, rvec, tvec, K, dist), repeat),
-        "unproject_ms": _median_ms(
-            lambda: cv2.undistortPointsIter(img, K, dist, None, None, crit), repeat
-        ),
+        "project_ms": _median_ms(project, repeat),
+        "unproject_ms": _median_ms(unproject, repeat),
     }
 
 
@@ -193,9 +209,9 @@ def run(n: int, repeat: int, with_baselines: bool) -> list[dict[str, Any]]:
         row: dict[str, Any] = {
             "model": name,
             "points": len(pts),
-            "project_ms": _median_ms(lambda m=model, p=pts: m.project(p), repeat),
-            "unproject_ms": _median_ms(lambda m=model, q=px: m.unproject(q), repeat),
-            "jacobian_ms": _median_ms(lambda m=model, p=pts: m.project_jacobian(p), repeat),
+            "project_ms": _median_ms(partial(model.project, pts), repeat),
+            "unproject_ms": _median_ms(partial(model.unproject, px), repeat),
+            "jacobian_ms": _median_ms(partial(model.project_jacobian, pts), repeat),
             "baseline": "",
             "baseline_project_ms": float("nan"),
             "baseline_unproject_ms": float("nan"),
@@ -249,9 +265,14 @@ def write_section(path: Path, body: str) -> None:
     block = f"{begin}\n{body}\n{end}"
     text = path.read_text() if path.exists() else "# Benchmarks\n"
     if begin in text and end in text:
-        text = re.sub(re.escape(begin) + r".*?" + re.escape(end), lambda _m: block, text, flags=re.S)
+        text = re.sub(
+            re.escape(begin) + r".*?" + re.escape(end), lambda _m: block, text, flags=re.S
+        )
     else:
-        text = text.rstrip() + "\n\n## Camera models\n\n`.venv/bin/python bench/bench_camera_models.py`\n\n"
+        text = (
+            text.rstrip()
+            + "\n\n## Camera models\n\n`.venv/bin/python bench/bench_camera_models.py`\n\n"
+        )
         text += block + "\n"
     from rovertrack.fileio import atomic_write_text
 

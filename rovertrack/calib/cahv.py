@@ -17,7 +17,7 @@ so no shift is applied anywhere.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -104,6 +104,20 @@ class CAHV(CameraModel):
     width: int = field(kw_only=True)
     height: int = field(kw_only=True)
     frame: str | None = field(default=None, kw_only=True)
+
+    if TYPE_CHECKING:  # the generated __init__ converts array_like input in __post_init__
+
+        def __init__(
+            self,
+            c: ArrayLike,
+            a: ArrayLike,
+            h: ArrayLike,
+            v: ArrayLike,
+            *,
+            width: int,
+            height: int,
+            frame: str | None = None,
+        ) -> None: ...
 
     def __post_init__(self) -> None:
         for name in ("c", "a", "h", "v"):

@@ -22,7 +22,7 @@ assume ``|O| = 1``, and normalising keeps :meth:`~CAHVOR.project` and
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -108,6 +108,22 @@ class CAHVOR(CameraModel):
     width: int = field(kw_only=True)
     height: int = field(kw_only=True)
     frame: str | None = field(default=None, kw_only=True)
+
+    if TYPE_CHECKING:  # the generated __init__ converts array_like input in __post_init__
+
+        def __init__(
+            self,
+            c: ArrayLike,
+            a: ArrayLike,
+            h: ArrayLike,
+            v: ArrayLike,
+            o: ArrayLike,
+            r: ArrayLike,
+            *,
+            width: int,
+            height: int,
+            frame: str | None = None,
+        ) -> None: ...
     # Derived once in __post_init__.
     _cahv: CAHV = field(init=False, repr=False)
     _tau_max: float = field(init=False, repr=False)  # r_max^2: limit of the domain

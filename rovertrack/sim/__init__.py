@@ -1,0 +1,1 @@
+"""The traverse simulator (terrain, rendering, scenarios); for now the default rover."""

@@ -1,0 +1,143 @@
+"""A MER / Rocky 8 like rover: mast stereo on an offset pan/tilt head, fish-eye body hazard cameras.
+
+Defaults follow ``../shared/reference.md``: mast navigation cameras 1024x1024 with a ~45 deg field
+of view and a 0.2 m baseline about 1.4 m above the ground, on a pan/tilt head whose camera centres
+sit off both axes; front hazard cameras 1024x1024, ~120 deg fish-eye (CAHVORE), 0.1 m baseline,
+about 0.55 m above the ground, tilted 45 deg down.
+
+Frames (``docs/conventions.md``): ``rover`` has x forward, y right, z down, with its origin on the
+ground under the middle of the body. Joint frames ``pan`` and ``tilt`` share the rover's axis
+directions at zero angles; positive pan turns right (about +z, down), positive tilt looks up
+(about +y). Camera frames are x right, y down, z forward. The cameras' models are built in their
+own frames and re-expressed in the rover frame for given joint angles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rovertrack.calib.base import CameraModel, FloatArray
+from rovertrack.calib.cahvor import CAHVOR
+from rovertrack.calib.cahvore import CAHVORE
+from rovertrack.geometry import FrameGraph, make_T
+
+__all__ = ["MAST_CAMERAS", "RoverRig", "default_rig"]
+
+MAST_CAMERAS = ("mast_left", "mast_right")
+HAZ_CAMERAS = ("hazcam_front_left", "hazcam_front_right")
+
+# Columns are the camera axes (x right, y down, z forward) in a rover-like frame (x fwd, y right,
+# z down): camera x = +y, camera y = +z, camera z = +x.
+_R_FWD_FROM_CAM = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def _R_pitch_down(angle_rad: float) -> FloatArray:
+    """Rotation of a forward-looking camera pitched down by ``angle_rad`` (about the rover's y)."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    # About +y with z down: a positive angle turns +x towards -z (up), so pitch down is -angle.
+    R_y = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    return R_y.T @ _R_FWD_FROM_CAM
+
+
+def navcam_model(*, width: int = 1024, height: int = 1024, hfov_deg: float = 45.0) -> CAHVOR:
+    """A Navcam-like CAHVOR in its own camera frame (C at the origin, A = +z).
+
+    The radial terms are of the size of MSL Navcam's flight calibration (its PDS label's
+    MODEL_COMPONENT_6), with the distortion axis O tilted 2 mrad from A.
+    """
+    f = (width / 2.0) / np.tan(np.radians(hfov_deg) / 2.0)
+    cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
+    a = np.array([0.0, 0.0, 1.0])
+    o = np.array([0.002, -0.001, 1.0])
+    return CAHVOR(
+        np.zeros(3),
+        a,
+        np.array([f, 0.0, cx]),
+        np.array([0.0, f, cy]),
+        o / np.linalg.norm(o),
+        np.array([1.4e-5, 1.8e-3, -5.8e-3]),
+        width=width,
+        height=height,
+        frame="cam",
+    )
+
+
+def hazcam_model(*, width: int = 1024, height: int = 1024, hfov_deg: float = 124.0) -> CAHVORE:
+    """A fish-eye hazard camera as CAHVORE type 2 (fish-eye) in its own camera frame.
+
+    Equidistant to first order (image radius ~ f * angle) with mild radial terms and a pupil that
+    moves by about a millimetre towards the edge of the field.
+    """
+    f = (width / 2.0) / (np.radians(hfov_deg) / 2.0)
+    cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
+    a = np.array([0.0, 0.0, 1.0])
+    o = np.array([-0.003, 0.002, 1.0])
+    return CAHVORE(
+        np.zeros(3),
+        a,
+        np.array([f, 0.0, cx]),
+        np.array([0.0, f, cy]),
+        o / np.linalg.norm(o),
+        np.array([0.0, 0.012, -0.003]),
+        np.array([0.0, 0.0012, -0.0004]),
+        model_type=2,
+        linearity=0.0,
+        width=width,
+        height=height,
+        frame="cam",
+    )
+
+
+@dataclass(frozen=True)
+class RoverRig:
+    """The rover's kinematic graph and each camera's model in its own camera frame."""
+
+    graph: FrameGraph
+    cameras: dict[str, CameraModel] = field(default_factory=dict)
+
+    def camera_in(
+        self, name: str, frame: str = "rover", joints: dict[str, float] | None = None
+    ) -> CameraModel:
+        """Camera ``name``'s model expressed in ``frame`` for the given joint angles (rad)."""
+        T = self.graph.transform(frame, name, joints=joints or {})
+        return self.cameras[name].transformed(T, frame=frame)
+
+
+def default_rig(*, mast_baseline_m: float = 0.2, haz_baseline_m: float = 0.1) -> RoverRig:
+    """The default rover: offset pan/tilt mast with a Navcam pair, and a front Hazcam pair."""
+    g = FrameGraph()
+    g.add_frame("rover")
+    g.add_revolute(
+        "rover",
+        "pan",
+        "pan",
+        [0.0, 0.0, 1.0],
+        origin=[0.45, 0.0, -1.10],
+        T_parent_from_child_at_zero=make_T(np.eye(3), [0.45, 0.0, -1.10]),
+        limits=(np.radians(-175.0), np.radians(175.0)),
+    )
+    g.add_revolute(
+        "pan",
+        "tilt",
+        "tilt",
+        [0.0, 1.0, 0.0],
+        origin=[0.05, 0.0, -0.25],
+        T_parent_from_child_at_zero=make_T(np.eye(3), [0.05, 0.0, -0.25]),
+        limits=(np.radians(-80.0), np.radians(80.0)),
+    )
+    b = mast_baseline_m / 2.0
+    for name, y in (("mast_left", -b), ("mast_right", b)):
+        g.add_fixed("tilt", name, make_T(_R_FWD_FROM_CAM, [0.08, y, -0.05]))
+    hb = haz_baseline_m / 2.0
+    R_haz = _R_pitch_down(np.radians(45.0))
+    for name, y in (("hazcam_front_left", -hb), ("hazcam_front_right", hb)):
+        g.add_fixed("rover", name, make_T(R_haz, [0.55, y, -0.55]))
+    cams: dict[str, CameraModel] = {}
+    nav, haz = navcam_model(), hazcam_model()
+    for name in MAST_CAMERAS:
+        cams[name] = nav
+    for name in HAZ_CAMERAS:
+        cams[name] = haz
+    return RoverRig(graph=g, cameras=cams)
