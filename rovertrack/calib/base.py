@@ -16,7 +16,7 @@ restore leading dimensions.
 from __future__ import annotations
 
 import abc
-from typing import Any, ClassVar, Self
+from typing import Any, ClassVar, Literal, Self
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -26,12 +26,14 @@ from rovertrack.errors import CalibrationError, ShapeError
 __all__ = [
     "CameraModel",
     "FloatArray",
+    "Fov",
     "as_pixels",
     "as_points",
     "as_vector3",
 ]
 
 FloatArray = NDArray[np.float64]
+Fov = Literal["inside", "all"]
 
 
 def _as_last_dim(x: ArrayLike, n: int, name: str) -> tuple[FloatArray, tuple[int, ...]]:
@@ -209,11 +211,21 @@ class CameraModel(abc.ABC):
         """
 
     @abc.abstractmethod
-    def linearized(self, *, width: int | None = None, height: int | None = None) -> CameraModel:
+    def linearized(
+        self, *, width: int | None = None, height: int | None = None, fov: Fov = "inside"
+    ) -> CameraModel:
         """A linear (distortion-free, central) model covering this model's image.
 
         JPL models give a :class:`~rovertrack.calib.cahv.CAHV`, OpenCV pinhole models a
         pinhole without distortion. The result is the basis of rectification.
+
+        Parameters
+        ----------
+        width, height : int, optional
+            Size of the linear image (this model's by default).
+        fov : {"inside", "all"}
+            ``"inside"``: every pixel of the linear image sees what this model's image sees (no
+            empty border); ``"all"``: the linear image holds all of this model's image.
         """
 
     @abc.abstractmethod

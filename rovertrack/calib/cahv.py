@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike
 
-from rovertrack.calib.base import CameraModel, FloatArray, as_vector3
+from rovertrack.calib.base import CameraModel, FloatArray, Fov, as_vector3
 from rovertrack.errors import CalibrationError, ShapeError
 from rovertrack.geometry.se3 import check_T
 
@@ -271,8 +271,13 @@ class CAHV(CameraModel):
             frame=frame,
         )
 
-    def linearized(self, *, width: int | None = None, height: int | None = None) -> CAHV:
-        """A CAHV model is linear already; a new size keeps the focal lengths, recentred."""
+    def linearized(
+        self, *, width: int | None = None, height: int | None = None, fov: Fov = "inside"
+    ) -> CAHV:
+        """A CAHV model is linear already; a new size keeps the focal lengths, recentred.
+
+        ``fov`` has no effect: a linear model's image is the same whichever way it is covered.
+        """
         w = self.width if width is None else width
         hh = self.height if height is None else height
         if (w, hh) == (self.width, self.height):
