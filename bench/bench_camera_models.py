@@ -1,7 +1,7 @@
 """Benchmark: project and unproject 1,000,000 points with every camera model.
 
 Prints a markdown table (median of repeated runs, milliseconds) beside the baselines that exist
-on this machine: OpenCV's ``cv2.projectPoints`` / ``cv2.undistortPointsIter`` for the pinhole
+on this machine: OpenCV's ``cv2.projectPoints`` / ``cv2.undistortPoints (with criteria)`` for the pinhole
 model and JPL's mrcal (Debian's python3-mrcal, timed in the system python3) for the JPL models.
 With ``--output FILE`` the table also replaces the camera-model section of that markdown file.
 
@@ -176,7 +176,7 @@ def mrcal_times(text: str, n: int, repeat: int) -> dict[str, float] | None:
 def opencv_times(
     model: PinholeModel, pts: np.ndarray, px: np.ndarray, repeat: int
 ) -> dict[str, float]:
-    """cv2.projectPoints and cv2.undistortPointsIter on the same points."""
+    """cv2.projectPoints and cv2.undistortPoints (with criteria) on the same points."""
     import cv2
 
     K, T = model.intrinsics()
@@ -187,13 +187,11 @@ def opencv_times(
     obj = pts.reshape(-1, 1, 3)
     img = px.reshape(-1, 1, 2)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
-    undistort_iter = getattr(cv2, "undistortPointsIter")  # noqa: B009 (missing from cv2 stubs)
-
     def project() -> object:
         return cv2.projectPoints(obj, rvec, tvec, K, dist)
 
     def unproject() -> object:
-        return undistort_iter(img, K, dist, None, None, crit)
+        return cv2.undistortPoints(img, K, dist, None, None, criteria=crit)
 
     return {
         "project_ms": _median_ms(project, repeat),
@@ -255,7 +253,7 @@ def table(rows: list[dict[str, Any]], n: int, repeat: int) -> str:
         "",
         "Target: CAHVOR project of 1M points under 150 ms. Baselines: mrcal is JPL's C "
         "implementation (LENSMODEL_CAHVOR / CAHVORE, its unproject is a numerical solve); OpenCV "
-        "is cv2.projectPoints / cv2.undistortPointsIter (50 iterations, eps 1e-12).",
+        "is cv2.projectPoints / cv2.undistortPoints (with criteria) (50 iterations, eps 1e-12).",
     ]
     return "\n".join(lines)
 

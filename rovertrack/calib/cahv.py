@@ -300,6 +300,3 @@ class CAHV(CameraModel):
             "vs": self.vs,
             "vc": self.vc,
         }
-
-
-_check_size = check_image_size  # old private name, still used by sibling modules
