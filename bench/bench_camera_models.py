@@ -1,7 +1,7 @@
 """Benchmark: project and unproject 1,000,000 points with every camera model.
 
 Prints a markdown table (median of repeated runs, milliseconds) beside the baselines that exist
-on this machine: OpenCV's ``cv2.projectPoints`` / ``cv2.undistortPoints (with criteria)`` for the pinhole
+on this machine: OpenCV's ``cv2.projectPoints`` / ``cv2.undistortPoints`` for the pinhole
 model and JPL's mrcal (Debian's python3-mrcal, timed in the system python3) for the JPL models.
 With ``--output FILE`` the table also replaces the camera-model section of that markdown file.
 
@@ -141,14 +141,20 @@ m = mrcal.cameramodel(fh.name)
 lens, intr = m.intrinsics()
 rng = np.random.default_rng(0)
 q = np.column_stack([rng.uniform(0, 1023, n), rng.uniform(0, 1023, n)])
-v = mrcal.unproject(q, lens, intr, normalize=True) * rng.uniform(1, 30, n)[:, None]
+# points in the camera frame, within 40 deg of the axis, 1 to 30 m away
+th, ph = np.radians(40) * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(0, 2 * np.pi, n)
+v = np.column_stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
+v *= rng.uniform(1, 30, n)[:, None]
 def med(fn):
     fn(); ts = []
     for _ in range(repeat):
         t0 = time.perf_counter(); fn(); ts.append(time.perf_counter() - t0)
     return 1000 * statistics.median(ts)
 out = {"project_ms": med(lambda: mrcal.project(v, lens, intr))}
-out["unproject_ms"] = med(lambda: mrcal.unproject(q, lens, intr))
+# mrcal's CAHVORE unproject is a per-point numerical solve: time a subset and scale it.
+nu = n if "CAHVORE" not in lens else min(n, 2000)
+out["unproject_ms"] = med(lambda: mrcal.unproject(q[:nu], lens, intr)) * n / nu
+out["unproject_points"] = nu
 print(json.dumps(out))
 """
 
@@ -187,6 +193,7 @@ def opencv_times(
     obj = pts.reshape(-1, 1, 3)
     img = px.reshape(-1, 1, 2)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+
     def project() -> object:
         return cv2.projectPoints(obj, rvec, tvec, K, dist)
 
@@ -221,6 +228,10 @@ def run(n: int, repeat: int, with_baselines: bool) -> list[dict[str, Any]]:
                     row["baseline"] = "mrcal"
                     row["baseline_project_ms"] = t["project_ms"]
                     row["baseline_unproject_ms"] = t["unproject_ms"]
+                    if t["unproject_points"] < n:
+                        row["baseline"] = (
+                            f"mrcal (unproject: {int(t['unproject_points']):,} pts, scaled)"
+                        )
             elif isinstance(model, PinholeModel):
                 t = opencv_times(model, pts, px, repeat)
                 row["baseline"] = "OpenCV"

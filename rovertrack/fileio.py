@@ -77,7 +77,7 @@ def read_csv_columns(path: str | os.PathLike[str], columns: Sequence[str]) -> ND
     idx = [names.index(c) for c in columns]
     rows: list[list[float]] = []
     for lineno, row in enumerate(reader, start=2):
-        if not row or all(not cell.strip() for cell in row):
+        if not row:  # a blank line; a row of empty cells is a row of missing values
             continue
         values = []
         for name, i in zip(columns, idx, strict=True):

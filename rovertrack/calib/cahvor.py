@@ -124,11 +124,13 @@ class CAHVOR(CameraModel):
             height: int,
             frame: str | None = None,
         ) -> None: ...
+
     # Derived once in __post_init__.
     _cahv: CAHV = field(init=False, repr=False)
     _tau_max: float = field(init=False, repr=False)  # r_max^2: limit of the domain
     _rp_max: float = field(init=False, repr=False)  # f(r_max): its distorted image
     _m: FloatArray = field(init=False, repr=False)  # (3, 4) columns A, H, V, O
+    o_unit: FloatArray = field(init=False, repr=False)  # O / |O|, used by the equations
     _o_ahv: FloatArray = field(init=False, repr=False)  # (O.A, O.H, O.V)
 
     def __post_init__(self) -> None:
@@ -144,7 +146,7 @@ class CAHVOR(CameraModel):
             raise CalibrationError(msg)
         o = self.o / no
         o.setflags(write=False)
-        object.__setattr__(self, "o", o)
+        object.__setattr__(self, "o_unit", o)
         cos_tilt = float(np.dot(o, self.a)) / float(np.linalg.norm(self.a))
         tilt = float(np.degrees(np.arccos(np.clip(cos_tilt, -1.0, 1.0))))
         if tilt > _MAX_O_TILT_DEG:
@@ -247,7 +249,7 @@ class CAHVOR(CameraModel):
             q = w[:3] + mu * lam  # p'.X
             uv = np.stack([q[1] / q[0], q[2] / q[0]], axis=1)
             # d tau / dp = 2 (lambda - tau zeta O) / zeta^2 = 2 (p - (1 + tau) zeta O) / zeta^2
-            dtau = d - ((1.0 + tau) * zeta)[:, None] * self.o
+            dtau = d - ((1.0 + tau) * zeta)[:, None] * self.o_unit
             dtau *= (2.0 / (zeta * zeta))[:, None]
             dmu = (r1 + 2.0 * r2 * tau)[:, None] * dtau
             # d(p'.X)/dp = (1 + mu) X - mu (O.X) O + (lambda.X) dmu;  u = p'.H / p'.A etc.
@@ -257,7 +259,7 @@ class CAHVOR(CameraModel):
             for k, x in ((1, self.h), (2, self.v)):  # two image axes, not points
                 s = uv[:, k - 1]
                 row = (1.0 + mu)[:, None] * (x[None, :] - s[:, None] * self.a[None, :])
-                row -= (mu * (self._o_ahv[k] - s * oa))[:, None] * self.o
+                row -= (mu * (self._o_ahv[k] - s * oa))[:, None] * self.o_unit
                 row += (lam[k] - s * lam[0])[:, None] * dmu
                 row *= inv_qa[:, None]
                 rows.append(row)
@@ -309,15 +311,15 @@ class CAHVOR(CameraModel):
         # the plane of p' and O: same zeta, lambda = lambda' r / r'.
         with np.errstate(**_QUIET):
             _, dp = self._cahv._unproject(q)
-            zeta = dp @ self.o
-            lam = dp - zeta[:, None] * self.o
+            zeta = dp @ self.o_unit
+            lam = dp - zeta[:, None] * self.o_unit
             rp = np.sqrt(np.einsum("ij,ij->i", lam, lam)) / zeta
             valid = (zeta > 0.0) & (rp < self._rp_max)
             rp = np.where(valid, rp, 0.0)
             r = self._undistort_tangent(rp)
             scale = np.where(rp > 0.0, r / rp, 1.0 / (1.0 + float(self.r[0])))
             d = lam * scale[:, None]
-            d += zeta[:, None] * self.o
+            d += zeta[:, None] * self.o_unit
             d /= np.linalg.norm(d, axis=1, keepdims=True)
         d[~(valid & np.isfinite(r))] = np.nan
         origins = np.broadcast_to(self.c, d.shape).copy()

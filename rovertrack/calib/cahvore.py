@@ -184,6 +184,7 @@ class CAHVORE(CameraModel):
             frame: str | None = None,
         ) -> None: ...
 
+    o_unit: FloatArray = field(init=False, repr=False)  # O / |O|, used by the equations
     _chi_max: float = field(init=False, repr=False)  # domain limit on chi
     _theta_max: float = field(init=False, repr=False)  # ... and on theta
     _g_max: float = field(init=False, repr=False)  # ... and on the distorted tangent
@@ -206,7 +207,7 @@ class CAHVORE(CameraModel):
             raise CalibrationError(msg)
         o = self.o / no
         o.setflags(write=False)
-        object.__setattr__(self, "o", o)
+        object.__setattr__(self, "o_unit", o)
         cos_tilt = float(np.dot(o, self._a_unit))
         if cos_tilt < np.cos(np.deg2rad(_MAX_O_TILT_DEG)):
             tilt = np.degrees(np.arccos(np.clip(cos_tilt, -1.0, 1.0)))
@@ -457,7 +458,7 @@ class CAHVORE(CameraModel):
     def _forward(self, p: FloatArray, *, jacobian: bool) -> tuple[FloatArray, FloatArray | None]:
         # Component arrays (x, y, z rows) keep every step a fast elementwise operation.
         d = [p[:, i] - self.c[i] for i in range(3)]
-        o = self.o
+        o = self.o_unit
         zeta = _dot(d, o)
         lam = [d[i] - zeta * o[i] for i in range(3)]
         lnorm = np.sqrt(lam[0] * lam[0] + lam[1] * lam[1] + lam[2] * lam[2])
@@ -521,7 +522,7 @@ class CAHVORE(CameraModel):
 
     def _unproject(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         k0, k1, k2 = self._k
-        o = self.o
+        o = self.o_unit
         x, y = q[:, 0], q[:, 1]
         rp = [k0[i] + x * k1[i] + y * k2[i] for i in range(3)]
         zetap = _dot(rp, o)

@@ -128,7 +128,7 @@ def reference_project(m: CAHVOR, points: np.ndarray) -> np.ndarray:
     """The CAHVOR formulas written out plainly, in extended precision (no domain checks)."""
     L = np.longdouble
     p = points.astype(L) - m.c.astype(L)
-    o = m.o.astype(L)
+    o = m.o.astype(L) / np.sqrt(np.sum(m.o.astype(L) ** 2))  # the model uses the unit O
     zeta = p @ o
     lam = p - zeta[:, None] * o
     tau = np.sum(lam * lam, axis=1) / zeta**2
@@ -172,10 +172,11 @@ def test_parameters() -> None:
     assert set(p) == {"C", "A", "H", "V", "O", "R", "hs", "hc", "vs", "vc"}
     assert p["C"] == list(MSL_NAVCAM["c"])
     assert p["R"] == list(MSL_NAVCAM["r"])
-    # O is stored as a unit vector (the label prints it rounded to 6 digits).
-    assert np.linalg.norm(p["O"]) == pytest.approx(1.0, abs=1e-15)
+    # O is kept exactly as the label gives it (rounded to 6 digits, so |O| != 1); the
+    # equations use its unit vector.
+    assert p["O"] == list(MSL_NAVCAM["o"])
     o = np.array(MSL_NAVCAM["o"])
-    np.testing.assert_allclose(p["O"], o / np.linalg.norm(o), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(m.o_unit, o / np.linalg.norm(o), rtol=0, atol=1e-15)
     assert p["hs"] == m.hs
     assert all(isinstance(x, float) for x in p["O"])
 

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from rovertrack.calib.io import read_camera_model, write_camera_model
 
+from rovertrack.calib.io import read_camera_model, write_camera_model
 from rovertrack.cli.main import cli
 from rovertrack.fileio import read_csv_columns
 from rovertrack.sim.rover import hazcam_model, navcam_model
@@ -33,7 +33,7 @@ def test_show_text_and_json(navcam_file: Path) -> None:
     code, out, _ = run("calib", "show", str(navcam_file))
     assert code == 0, out
     assert "CAHVOR" in out and "1024 x 1024" in out
-    assert "45.0" in out  # field of view, deg
+    assert "field of view: 44.99" in out  # deg; 45 deg before distortion
     code, out, _ = run("calib", "show", "--json", str(navcam_file))
     info = json.loads(out)
     assert info["type"] == "CAHVOR"
