@@ -26,7 +26,7 @@ from rovertrack.calib.base import CameraModel, FloatArray, Fov, as_vector3
 from rovertrack.errors import CalibrationError, ShapeError
 from rovertrack.geometry.se3 import check_T
 
-__all__ = ["CAHV", "check_cahv_vectors", "check_image_size", "rigid_parts"]
+__all__ = ["CAHV", "JplLinearPart", "check_cahv_vectors", "check_image_size", "rigid_parts"]
 
 # Vectors closer than this to parallel (sine of the angle) make a model degenerate.
 _PARALLEL_TOL = 1e-9
@@ -71,8 +71,40 @@ def check_image_size(width: Any, height: Any) -> tuple[int, int]:
     return w, h
 
 
+class JplLinearPart:
+    """``hc, vc, hs, vs`` of the linear part (A, H, V) shared by CAHV, CAHVOR and CAHVORE."""
+
+    a: FloatArray
+    h: FloatArray
+    v: FloatArray
+
+    @property
+    def _a_unit(self) -> FloatArray:
+        return self.a / np.linalg.norm(self.a)
+
+    @property
+    def hc(self) -> float:
+        """Horizontal principal point, pixels (``A . H`` for a unit ``A``)."""
+        return float(np.dot(self._a_unit, self.h))
+
+    @property
+    def vc(self) -> float:
+        """Vertical principal point, pixels."""
+        return float(np.dot(self._a_unit, self.v))
+
+    @property
+    def hs(self) -> float:
+        """Horizontal focal length, pixels per unit tangent (``|A x H|``)."""
+        return float(np.linalg.norm(np.cross(self._a_unit, self.h)))
+
+    @property
+    def vs(self) -> float:
+        """Vertical focal length, pixels per unit tangent."""
+        return float(np.linalg.norm(np.cross(self._a_unit, self.v)))
+
+
 @dataclass(frozen=True, eq=False, repr=False)
-class CAHV(CameraModel):
+class CAHV(JplLinearPart, CameraModel):
     """Linear JPL camera model.
 
     Parameters
@@ -128,30 +160,6 @@ class CAHV(CameraModel):
         check_cahv_vectors(self.a, self.h, self.v)
 
     # ----------------------------------------------------------- derived values
-    @property
-    def hc(self) -> float:
-        """Horizontal principal point, pixels (``A . H`` for a unit ``A``)."""
-        return float(np.dot(self._a_unit, self.h))
-
-    @property
-    def vc(self) -> float:
-        """Vertical principal point, pixels."""
-        return float(np.dot(self._a_unit, self.v))
-
-    @property
-    def hs(self) -> float:
-        """Horizontal focal length, pixels (``|A x H|``)."""
-        return float(np.linalg.norm(np.cross(self._a_unit, self.h)))
-
-    @property
-    def vs(self) -> float:
-        """Vertical focal length, pixels."""
-        return float(np.linalg.norm(np.cross(self._a_unit, self.v)))
-
-    @property
-    def _a_unit(self) -> FloatArray:
-        return self.a / np.linalg.norm(self.a)
-
     def intrinsics(self) -> tuple[FloatArray, FloatArray]:
         """Decompose into a pinhole camera matrix and the camera's pose.
 

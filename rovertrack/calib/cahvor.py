@@ -28,7 +28,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rovertrack.calib.base import CameraModel, FloatArray, as_vector3
-from rovertrack.calib.cahv import CAHV, check_cahv_vectors, check_image_size, rigid_parts
+from rovertrack.calib.cahv import (
+    CAHV,
+    JplLinearPart,
+    check_cahv_vectors,
+    check_image_size,
+    rigid_parts,
+)
 from rovertrack.errors import CalibrationError
 
 __all__ = ["CAHVOR"]
@@ -60,7 +66,7 @@ def _first_turning_point(c0: float, r1: float, r2: float) -> float:
 
 
 @dataclass(frozen=True, eq=False, repr=False)
-class CAHVOR(CameraModel):
+class CAHVOR(JplLinearPart, CameraModel):
     """JPL camera model with radial distortion about an optical axis.
 
     Parameters
@@ -172,26 +178,6 @@ class CAHVOR(CameraModel):
         object.__setattr__(self, "_o_ahv", o @ m[:, :3])
 
     # ----------------------------------------------------------- derived values
-    @property
-    def hc(self) -> float:
-        """Horizontal principal point, pixels (of the CAHV part)."""
-        return self._cahv.hc
-
-    @property
-    def vc(self) -> float:
-        """Vertical principal point, pixels."""
-        return self._cahv.vc
-
-    @property
-    def hs(self) -> float:
-        """Horizontal focal length, pixels."""
-        return self._cahv.hs
-
-    @property
-    def vs(self) -> float:
-        """Vertical focal length, pixels."""
-        return self._cahv.vs
-
     @property
     def max_tangent(self) -> float:
         """Limit of the domain: tangent of the largest angle from ``O`` that projects.

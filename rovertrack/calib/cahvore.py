@@ -60,7 +60,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rovertrack.calib.base import CameraModel, FloatArray, as_vector3
-from rovertrack.calib.cahv import CAHV, check_cahv_vectors, check_image_size, rigid_parts
+from rovertrack.calib.cahv import (
+    CAHV,
+    JplLinearPart,
+    check_cahv_vectors,
+    check_image_size,
+    rigid_parts,
+)
 from rovertrack.errors import CalibrationError
 
 __all__ = ["CAHVORE", "MODEL_TYPES"]
@@ -109,7 +115,7 @@ def _dot(comps: list[FloatArray], vec: FloatArray) -> FloatArray:
 
 
 @dataclass(frozen=True, eq=False, repr=False)
-class CAHVORE(CameraModel):
+class CAHVORE(JplLinearPart, CameraModel):
     """JPL CAHVORE camera model (non-central fish-eye / wide-angle).
 
     Parameters
@@ -286,30 +292,6 @@ class CAHVORE(CameraModel):
     def _lin(self) -> float:
         assert self.linearity is not None  # set in __post_init__
         return self.linearity
-
-    @property
-    def _a_unit(self) -> FloatArray:
-        return self.a / np.linalg.norm(self.a)
-
-    @property
-    def hc(self) -> float:
-        """Horizontal principal point, pixels (``A . H`` for a unit ``A``)."""
-        return float(np.dot(self._a_unit, self.h))
-
-    @property
-    def vc(self) -> float:
-        """Vertical principal point, pixels."""
-        return float(np.dot(self._a_unit, self.v))
-
-    @property
-    def hs(self) -> float:
-        """Horizontal scale, pixels per unit tangent (``|A x H|``)."""
-        return float(np.linalg.norm(np.cross(self._a_unit, self.h)))
-
-    @property
-    def vs(self) -> float:
-        """Vertical scale, pixels per unit tangent."""
-        return float(np.linalg.norm(np.cross(self._a_unit, self.v)))
 
     @property
     def max_incidence_angle(self) -> float:
