@@ -27,11 +27,9 @@ formats as its CAHV equivalent, and a CAHV to the YAML formats as its pinhole eq
 
 from __future__ import annotations
 
-import contextlib
 import importlib
 import os
 import re
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +39,7 @@ from rovertrack.calib.base import CameraModel
 from rovertrack.calib.formats import jpl_kind
 from rovertrack.calib.formats.pds3 import looks_like_pds3, parse_vicar_label
 from rovertrack.errors import CalibrationError
+from rovertrack.fileio import atomic_write_text
 
 __all__ = ["FORMATS", "detect_format", "read_camera_model", "write_camera_model"]
 
@@ -322,28 +321,6 @@ def _format_for(path: Path, format: str | None) -> _Format:
     return matches[0]
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to a temporary file next to ``path``, then rename it over ``path``."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        if path.exists():
-            mode = path.stat().st_mode & 0o7777
-        else:
-            umask = os.umask(0)
-            os.umask(umask)
-            mode = 0o666 & ~umask
-        os.chmod(tmp, mode)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
 def write_camera_model(
     model: CameraModel, path: str | os.PathLike[str], *, format: str | None = None
 ) -> Path:
@@ -388,7 +365,7 @@ def write_camera_model(
         msg = f"{p}: {err}"
         raise CalibrationError(msg) from err
     try:
-        _atomic_write(p, text.encode("utf-8"))
+        atomic_write_text(p, text)
     except OSError as err:
         msg = f"{p}: cannot write the file ({err.strerror or err})"
         raise CalibrationError(msg) from err
