@@ -10,7 +10,7 @@ TORCH_VERSION ?= 2.13.0
 STAMP := $(VENV)/.installed
 PIP := $(BIN)/python -m pip --disable-pip-version-check -q
 
-.PHONY: demo test setup system-deps lint typecheck pytest bench clean
+.PHONY: demo test setup system-deps system-deps-test lint typecheck pytest bench clean
 
 demo: setup
 	$(BIN)/python -m rovertrack.demo
