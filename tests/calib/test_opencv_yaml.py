@@ -9,7 +9,6 @@ import cv2
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 from rovertrack.calib.formats.opencv_yaml import (
     format_opencv_yaml,
@@ -18,6 +17,7 @@ from rovertrack.calib.formats.opencv_yaml import (
 )
 from rovertrack.calib.pinhole import PinholeModel
 from rovertrack.errors import CalibrationError
+from tests.support.mutations import mutated
 
 K = np.array([[500.0, 0.0, 319.5], [0.0, 505.0, 239.5], [0.0, 0.0, 1.0]])
 D5 = np.array([-0.3, 0.1, 1e-5, -1.25e-3, -0.02])
@@ -353,33 +353,10 @@ VALID_TEXTS = [
         )
     ),
 ]
-SPECIAL = list(":-[]{},#&*!|>'\"%@` \t\n0123456789.eE+")
-
-
-@st.composite
-def mutated(draw: st.DrawFn) -> str:
-    text: str = draw(st.sampled_from(VALID_TEXTS))
-    for _ in range(draw(st.integers(1, 3))):
-        lines = text.split("\n")
-        op = draw(st.sampled_from(["delete", "duplicate", "replace", "truncate"]))
-        if op in ("delete", "duplicate") and lines:
-            i = draw(st.integers(0, len(lines) - 1))
-            if op == "delete":
-                del lines[i]
-            else:
-                lines.insert(i, lines[i])
-            text = "\n".join(lines)
-        elif op == "replace" and text:
-            pos = draw(st.integers(0, len(text) - 1))
-            ch = draw(st.one_of(st.sampled_from(SPECIAL), st.characters()))
-            text = text[:pos] + ch + text[pos + 1 :]
-        elif op == "truncate":
-            text = text[: draw(st.integers(0, len(text)))]
-    return text
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(text=mutated())
+@given(text=mutated(VALID_TEXTS))
 def test_mutated_files_give_a_model_or_a_calibration_error(text: str) -> None:
     try:
         cam = parse_opencv_yaml(text, source="cam.yaml")

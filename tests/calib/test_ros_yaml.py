@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 from rovertrack.calib.formats.ros_yaml import (
     format_ros_camera_info,
@@ -15,6 +14,7 @@ from rovertrack.calib.formats.ros_yaml import (
 )
 from rovertrack.calib.pinhole import PinholeModel
 from rovertrack.errors import CalibrationError
+from tests.support.mutations import mutated
 
 # As camera_calibration_parsers (yaml-cpp) writes it: "1e-05" is a plain scalar that
 # PyYAML (YAML 1.1) reads as a string, integers without a decimal point.
@@ -219,33 +219,10 @@ VALID_TEXTS = [
         PinholeModel(500.0, 505.0, 319.5, 239.5, distortion=D14, width=640, height=480)
     ),
 ]
-SPECIAL = list(":-[]{},#&*!|>'\"%@` \t\n0123456789.eE+")
-
-
-@st.composite
-def mutated(draw: st.DrawFn) -> str:
-    text: str = draw(st.sampled_from(VALID_TEXTS))
-    for _ in range(draw(st.integers(1, 3))):
-        lines = text.split("\n")
-        op = draw(st.sampled_from(["delete", "duplicate", "replace", "truncate"]))
-        if op in ("delete", "duplicate") and lines:
-            i = draw(st.integers(0, len(lines) - 1))
-            if op == "delete":
-                del lines[i]
-            else:
-                lines.insert(i, lines[i])
-            text = "\n".join(lines)
-        elif op == "replace" and text:
-            pos = draw(st.integers(0, len(text) - 1))
-            ch = draw(st.one_of(st.sampled_from(SPECIAL), st.characters()))
-            text = text[:pos] + ch + text[pos + 1 :]
-        elif op == "truncate":
-            text = text[: draw(st.integers(0, len(text)))]
-    return text
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(text=mutated())
+@given(text=mutated(VALID_TEXTS))
 def test_mutated_files_give_a_model_or_a_calibration_error(text: str) -> None:
     try:
         cam = parse_ros_camera_info(text, source="cam.yaml")
