@@ -23,13 +23,13 @@ system-deps:
 	@bash scripts/system-deps.sh
 
 system-deps-test:
-	@bash scripts/system-deps.sh python3-mrcal
+	@bash scripts/system-deps.sh python3-mrcal chromium
 
 $(STAMP): pyproject.toml Makefile
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(PIP) install --upgrade pip
 	$(PIP) install "torch==$(TORCH_VERSION)"
-	$(PIP) install -e ".[sim,raw,torch,dev]"
+	$(PIP) install -e ".[sim,raw,torch,tune,dev]"
 	@touch $(STAMP)
 
 lint:

@@ -3,6 +3,7 @@
 #   libusb-1.0-0  : open3d's shared library needs it to import (required)
 #   python3-mrcal : JPL's own CAHVOR/CAHVORE implementation, used by the tests as an
 #                   independent reference (optional: those tests skip without it)
+#   chromium      : headless browser the tests use to render the HTML report (optional)
 # As root, missing packages are installed with apt-get; otherwise it says what to run.
 set -u
 required=(libusb-1.0-0)

@@ -119,6 +119,7 @@ def start_body_tracker(
         status=status,  # type: ignore[arg-type]
         reason=reason,
         pixel=pixel,
+        ncc_pixel=match.pixel if match.status == "ok" else None,
         ncc_score=match.score,
         timings_ms={"predict": t_pred, "ncc": t_ncc},
         **base,

@@ -50,7 +50,8 @@ _WARP_COLUMNS = tuple(f"warp_{i}{j}" for i in range(2) for j in range(3))
 #: Columns of :meth:`TrackResult.to_row`, in order (``frame`` and the text columns first).
 RESULT_COLUMNS: tuple[str, ...] = (
     "frame", *_TEXT_COLUMNS, "u", "v", *_WARP_COLUMNS,
-    "pred_u", "pred_v", "search_half_u", "search_half_v", "ncc_score", "lk_zncc",
+    "pred_u", "pred_v", "search_half_u", "search_half_v", "ncc_u", "ncc_v", "ncc_score",
+    "lk_zncc", "template_half_px",
     "point_world_x_m", "point_world_y_m", "point_world_z_m", "check_3d_m",
     *(f"time_{s}_ms" for s in TIMING_STAGES),
 )  # fmt: skip
@@ -109,10 +110,17 @@ class TrackResult:
         The prediction the tracker was given (NaN when none).
     search_half_size : (float, float)
         Half width and half height of the search window around it, pixels.
+    ncc_pixel : (2,) ndarray of float64
+        Where the coarse NCC search peaked, level-0 pixels (NaN when it did not run or found
+        nothing).
     ncc_score : float
         Peak of the coarse NCC search (NaN when it did not run).
     lk_zncc : float
         Zero-mean NCC of the refined warp against the template (NaN when it did not run).
+    template_half_px : float
+        Half size of the largest template the warp applies to (level-0 pixels of the anchor):
+        the warped outline is the square ``[-h, h]^2`` mapped through :attr:`warp` (NaN when
+        the method has no template).
     point_world : (3,) ndarray of float64
         The 3D check's triangulated point, metres in the world frame (NaN if not checked).
     check_3d_m : float
@@ -131,8 +139,10 @@ class TrackResult:
     warp: FloatArray
     predicted_pixel: FloatArray
     search_half_size: tuple[float, float]
+    ncc_pixel: FloatArray
     ncc_score: float
     lk_zncc: float
+    template_half_px: float
     point_world: FloatArray
     check_3d_m: float
     timings_ms: Mapping[str, float] = field(default_factory=dict)
@@ -146,6 +156,7 @@ class TrackResult:
         put(self, "pixel", _array(self.pixel, (2,), "pixel"))
         put(self, "warp", _array(self.warp, (2, 3), "warp"))
         put(self, "predicted_pixel", _array(self.predicted_pixel, (2,), "predicted_pixel"))
+        put(self, "ncc_pixel", _array(self.ncc_pixel, (2,), "ncc_pixel"))
         put(self, "point_world", _array(self.point_world, (3,), "point_world"))
         half = tuple(float(x) for x in self.search_half_size)
         if len(half) != 2:
@@ -154,6 +165,7 @@ class TrackResult:
         put(self, "search_half_size", half)
         put(self, "ncc_score", float(self.ncc_score))
         put(self, "lk_zncc", float(self.lk_zncc))
+        put(self, "template_half_px", float(self.template_half_px))
         put(self, "check_3d_m", float(self.check_3d_m))
         put(self, "timings_ms", MappingProxyType({k: float(v) for k, v in self.timings_ms.items()}))
         if self.status == "lost" and np.any(np.isfinite(self.pixel)):
@@ -176,8 +188,10 @@ class TrackResult:
         warp: ArrayLike | None = None,
         predicted_pixel: ArrayLike | None = None,
         search_half_size: tuple[float, float] = (math.nan, math.nan),
+        ncc_pixel: ArrayLike | None = None,
         ncc_score: float = math.nan,
         lk_zncc: float = math.nan,
+        template_half_px: float = math.nan,
         point_world: ArrayLike | None = None,
         check_3d_m: float = math.nan,
         timings_ms: Mapping[str, float] | None = None,
@@ -206,8 +220,10 @@ class TrackResult:
             warp=np.full((2, 3), np.nan) if warp is None else arr(warp),
             predicted_pixel=nan2 if predicted_pixel is None else arr(predicted_pixel),
             search_half_size=search_half_size,
+            ncc_pixel=nan2 if ncc_pixel is None else arr(ncc_pixel),
             ncc_score=ncc_score,
             lk_zncc=lk_zncc,
+            template_half_px=template_half_px,
             point_world=np.full(3, np.nan) if point_world is None else arr(point_world),
             check_3d_m=check_3d_m,
             timings_ms=dict(timings_ms or {}),
@@ -247,8 +263,11 @@ class TrackResult:
                 "pred_v": float(self.predicted_pixel[1]),
                 "search_half_u": self.search_half_size[0],
                 "search_half_v": self.search_half_size[1],
+                "ncc_u": float(self.ncc_pixel[0]),
+                "ncc_v": float(self.ncc_pixel[1]),
                 "ncc_score": self.ncc_score,
                 "lk_zncc": self.lk_zncc,
+                "template_half_px": self.template_half_px,
                 "point_world_x_m": float(self.point_world[0]),
                 "point_world_y_m": float(self.point_world[1]),
                 "point_world_z_m": float(self.point_world[2]),
@@ -302,8 +321,10 @@ class TrackResult:
                 warp=np.array([num[c] for c in _WARP_COLUMNS]).reshape(2, 3),
                 predicted_pixel=np.array([num["pred_u"], num["pred_v"]]),
                 search_half_size=(num["search_half_u"], num["search_half_v"]),
+                ncc_pixel=np.array([num["ncc_u"], num["ncc_v"]]),
                 ncc_score=num["ncc_score"],
                 lk_zncc=num["lk_zncc"],
+                template_half_px=num["template_half_px"],
                 point_world=np.array([num[f"point_world_{a}_m"] for a in "xyz"]),
                 check_3d_m=num["check_3d_m"],
                 timings_ms=timings,

@@ -400,6 +400,7 @@ class Tracker:
             "method": self.method_name,
             "predicted_pixel": prediction.pixel,
             "search_half_size": half,
+            "template_half_px": float(max(p.lk_template_half_px)),
         }
 
         def done(status: TrackStatus, reason: str, state_new: _State, **kw: Any) -> TrackResult:
@@ -456,6 +457,7 @@ class Tracker:
                 _State(state.anchor, A_pred, lost=False),
                 pixel=ncc_px,
                 warp=warp0,
+                ncc_pixel=ncc_px,
                 ncc_score=match.score,
             )
 
@@ -471,6 +473,7 @@ class Tracker:
             _State(anchor, A_new, lost=False),
             pixel=W[:, 2],
             warp=W,
+            ncc_pixel=ncc_px,
             ncc_score=match.score,
             lk_zncc=zncc,
         )
