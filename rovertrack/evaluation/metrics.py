@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from rovertrack.tracking.result import TRACK_STATUSES
+
 __all__ = ["FAILURE_PX", "image_errors", "summarize"]
 
 #: An answer farther than this from the true pixel is a failure (the issue's 5 px).
@@ -101,7 +103,7 @@ def summarize(rows: Sequence[dict[str, Any]], *, failure_px: float = FAILURE_PX)
     )
     return {
         "images": len(rows),
-        "status": {s: sum(r["status"] == s for r in rows) for s in ("tracked", "fallback", "lost")},
+        "status": {s: sum(r["status"] == s for r in rows) for s in TRACK_STATUSES},
         "all": _stats([r["error_px"] for r in rows if r["status"] != "lost"]),
         "mast": _stats([r["error_px"] for r in mast if r["status"] != "lost"]),
         "body": _stats([r["error_px"] for r in body if r["status"] != "lost"]),

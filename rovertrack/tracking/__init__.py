@@ -28,7 +28,13 @@ from rovertrack.tracking.ncc import NccMatch, ncc_map, ncc_search
 from rovertrack.tracking.params import TrackerParams, load_params
 from rovertrack.tracking.pyramid import build_pyramid, from_level, to_level, valid_mask
 from rovertrack.tracking.result import RESULT_COLUMNS, TRACK_STATUSES, TrackResult, TrackStatus
-from rovertrack.tracking.run import make_method, read_results, track_traverse, write_results
+from rovertrack.tracking.run import (
+    iter_track_traverse,
+    make_method,
+    read_results,
+    track_traverse,
+    write_results,
+)
 from rovertrack.tracking.tracker import Tracker, TrackerLike, search_window
 
 __all__ = [
@@ -46,6 +52,7 @@ __all__ = [
     "TrackerParams",
     "build_pyramid",
     "from_level",
+    "iter_track_traverse",
     "load_params",
     "make_method",
     "make_template",

@@ -73,9 +73,17 @@ def handoff_template(
 
 
 def start_body_tracker(
-    run: _Runner, tracker: TrackerLike, cap: Capture, method: str
+    run: _Runner,
+    tracker: TrackerLike,
+    cap: Capture,
+    method: str,
+    *,
+    image: NDArray[Any] | None = None,
 ) -> tuple[TrackResult, bool]:
-    """Start a body-camera tracker; (the result, whether it started)."""
+    """Start a body-camera tracker; (the result, whether it started).
+
+    ``image`` is ``cap``'s image when the caller has read it already.
+    """
     from rovertrack.tracking.ncc import ncc_search
     from rovertrack.tracking.tracker import search_window
 
@@ -96,7 +104,7 @@ def start_body_tracker(
             status="lost", reason="not_visible", **base, timings_ms={"predict": t_pred}
         )
         return res, False
-    image = run.tr.image(cap)
+    image = run.tr.image(cap) if image is None else image
     t = time.perf_counter()
     tpl, tmask = handoff_template(run, cap, pred.pixel, p.ncc_template_half_px)
     match = ncc_search(

@@ -10,7 +10,9 @@ stream. The status says how far the answer can be trusted:
 * ``"fallback"``: an answer is given but a stage failed, e.g. Lucas-Kanade hit its step limit and
   the NCC pixel is kept (``reason="step_limit"``), or the 3D check rejected the match and the
   prediction is kept (``reason="check_3d_failed"``);
-* ``"lost"``: no answer (``pixel`` is NaN); the next image is searched again from the prediction.
+* ``"lost"``: no answer (``pixel`` is NaN); the next image is searched again from the prediction;
+* ``"missing_image"``: the image could not be read (missing or corrupt file); ``reason`` names
+  the file and the problem. The tracker's state is left as it was and the next image goes on.
 
 Several notes are joined with ``"+"`` (``"reacquired+reanchored"``). :meth:`TrackResult.to_row`
 flattens a result into the columns :data:`RESULT_COLUMNS` (numbers, with NaN for "none") and
@@ -39,7 +41,7 @@ __all__ = [
     "TrackStatus",
 ]
 
-TrackStatus = Literal["tracked", "fallback", "lost"]
+TrackStatus = Literal["tracked", "fallback", "lost", "missing_image"]
 #: The values of :attr:`TrackResult.status`, from best to worst.
 TRACK_STATUSES: tuple[str, ...] = get_args(TrackStatus)
 #: Keys of :attr:`TrackResult.timings_ms` that get a CSV column (others are dropped by to_row).
@@ -93,7 +95,7 @@ class TrackResult:
     camera : str
     method : str
         The tracker's name (``"rovertrack"``, ``"csrt"``, ...).
-    status : {"tracked", "fallback", "lost"}
+    status : {"tracked", "fallback", "lost", "missing_image"}
         See the module docstring.
     reason : str
         ``""`` or why the status is not a plain "tracked": ``"ncc_below_threshold"``,
@@ -168,10 +170,11 @@ class TrackResult:
         put(self, "template_half_px", float(self.template_half_px))
         put(self, "check_3d_m", float(self.check_3d_m))
         put(self, "timings_ms", MappingProxyType({k: float(v) for k, v in self.timings_ms.items()}))
-        if self.status == "lost" and np.any(np.isfinite(self.pixel)):
-            msg = f"pixel: a lost result has no pixel, got {self.pixel.tolist()}"
+        answered = self.status in ("tracked", "fallback")
+        if not answered and np.any(np.isfinite(self.pixel)):
+            msg = f"pixel: a {self.status!r} result has no pixel, got {self.pixel.tolist()}"
             raise ValueError(msg)
-        if self.status != "lost" and not np.all(np.isfinite(self.pixel)):
+        if answered and not np.all(np.isfinite(self.pixel)):
             msg = f"pixel: a {self.status!r} result needs a finite pixel, got {self.pixel.tolist()}"
             raise ValueError(msg)
 
@@ -232,7 +235,7 @@ class TrackResult:
     @property
     def ok(self) -> bool:
         """True when the result gives a pixel (tracked or fallback)."""
-        return self.status != "lost"
+        return self.status in ("tracked", "fallback")
 
     @property
     def reasons(self) -> tuple[str, ...]:

@@ -1,9 +1,10 @@
 """Track the designated target through a traverse: the stage that knows traverses and cameras.
 
-:func:`track_traverse` runs a tracker (``"rovertrack"`` or a baseline of
-:mod:`rovertrack.tracking.baselines`) over the images of a :class:`~rovertrack.datasets.Traverse`
-as the rover would have, and returns one :class:`~rovertrack.tracking.result.TrackResult` per
-image of the tracked cameras; :func:`write_results` / :func:`read_results` put them on disk.
+:func:`track_traverse` (or :func:`iter_track_traverse`, one result at a time) runs a tracker
+(``"rovertrack"`` or a baseline of :mod:`rovertrack.tracking.baselines`) over the images of a
+:class:`~rovertrack.datasets.Traverse` as the rover would have, and returns one
+:class:`~rovertrack.tracking.result.TrackResult` per image of the tracked cameras;
+:func:`write_results` / :func:`read_results` put them on disk.
 
 1. **Designation**: the designated pixel is located in 3D with the stereo partner
    (:func:`~rovertrack.pointing.designate`, plus the mast head's pointing accuracy,
@@ -43,7 +44,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -63,7 +64,13 @@ if TYPE_CHECKING:
     from rovertrack.datasets import Capture, Traverse
     from rovertrack.pointing import Designation3D, Prediction
 
-__all__ = ["make_method", "read_results", "track_traverse", "write_results"]
+__all__ = [
+    "iter_track_traverse",
+    "make_method",
+    "read_results",
+    "track_traverse",
+    "write_results",
+]
 
 # Range limits (metres) of the stereo matches of the 3D check: hazard cameras see the target
 # from ~0.5 m.
@@ -303,7 +310,7 @@ def _designated(
     )
 
 
-def track_traverse(
+def iter_track_traverse(
     traverse: Traverse,
     *,
     method: str = "rovertrack",
@@ -311,8 +318,12 @@ def track_traverse(
     joint_sigma_rad: float = 0.012,
     camera_streams: Sequence[str] | None = None,
     check_3d: bool | None = None,
-) -> list[TrackResult]:
-    """Track the designated target through every image of the tracked cameras.
+) -> Iterator[TrackResult]:
+    """Track the designated target through every image of the tracked cameras, one result at
+    a time (as each image is done).
+
+    An image that cannot be read (missing or corrupt file) gives a ``"missing_image"`` result
+    whose reason names the file; the tracker's state is kept and the next image goes on.
 
     Parameters
     ----------
@@ -331,9 +342,9 @@ def track_traverse(
         Whether the 3D check may reject answers; default True for ``"rovertrack"``, False for
         the baselines.
 
-    Returns
-    -------
-    list of TrackResult
+    Yields
+    ------
+    TrackResult
         In frame order: the designation image (``"designated"``), then one per image of each
         tracked camera.
 
@@ -372,38 +383,59 @@ def track_traverse(
 
     cap0 = tr.capture(des.frame, des.camera)
     pixel0 = np.asarray(des.pixel, dtype=np.float64)
-    image0 = tr.image(cap0)
-    d0, _ = run.measure(cap0, pixel0, image0)
-    results = [_designated(cap0, pixel0, method, d0)]
     later = sorted(
         (c for c in tr.captures if c.camera in streams and c.frame > des.frame),
         key=lambda c: (c.frame, streams.index(c.camera)),
     )
+    image0, problem = _read_image(tr, cap0)
+    if image0 is None:
+        first = TrackResult.create(
+            frame=cap0.frame,
+            camera=cap0.camera,
+            method=method,
+            status="missing_image",
+            reason=problem,
+            predicted_pixel=pixel0,
+        )
+        d0 = None
+    else:
+        d0, _ = run.measure(cap0, pixel0, image0)
+        first = _designated(cap0, pixel0, method, d0)
+    yield first
     if d0 is None or not d0.ok:
-        reason = results[0].reason
-        results += [
-            TrackResult.create(
+        reason = "designation_failed:missing_image" if image0 is None else first.reason
+        for c in later:
+            yield TrackResult.create(
                 frame=c.frame, camera=c.camera, method=method, status="lost", reason=reason
             )
-            for c in later
-        ]
-        return results
+        return
     run.target = _Target(
         np.asarray(d0.point_world), np.asarray(d0.cov_world), cap0.pose_cov_est, cap0, pixel0
     )
+    assert image0 is not None
     trackers: dict[str, TrackerLike] = {des.camera: make_method(method, params)}
     trackers[des.camera].start(image0, pixel0)
     started = {des.camera}
     last_range = {des.camera: run.range_to_target(cap0)}
     for cap in later:
         cam = cap.camera
+        image, problem = _read_image(tr, cap)
+        if image is None:
+            yield TrackResult.create(
+                frame=cap.frame,
+                camera=cam,
+                method=method,
+                status="missing_image",
+                reason=problem,
+            )
+            continue
         if cam not in started:
             trackers.setdefault(cam, make_method(method, params))
-            res, ok = start_body_tracker(run, trackers[cam], cap, method)
+            res, ok = start_body_tracker(run, trackers[cam], cap, method, image=image)
             if ok:
                 started.add(cam)
                 last_range[cam] = run.range_to_target(cap)
-            results.append(res)
+            yield res
             continue
         t0 = time.perf_counter()
         pred = run.predict(cap)
@@ -411,12 +443,41 @@ def track_traverse(
         t_pred = 1e3 * (time.perf_counter() - t0)
         scale = last_range[cam] / rng if rng > 0 and math.isfinite(rng) else 1.0
         last_range[cam] = rng
-        tracker, image = trackers[cam], tr.image(cap)
+        tracker = trackers[cam]
         res = tracker.update(image, pred, frame=cap.frame, camera=cam, expected_scale=scale)
         res = dataclasses.replace(res, timings_ms={**res.timings_ms, "predict": t_pred})
         if res.ok:
             res = run.check(res, cap, pred, getattr(tracker, "reject_last", None), image)
         timings = dict(res.timings_ms)
         timings["total"] = timings.get("total", 0.0) + t_pred + timings.get("check_3d", 0.0)
-        results.append(dataclasses.replace(res, timings_ms=timings))
-    return results
+        yield dataclasses.replace(res, timings_ms=timings)
+
+
+def track_traverse(
+    traverse: Traverse,
+    *,
+    method: str = "rovertrack",
+    params: TrackerParams | None = None,
+    joint_sigma_rad: float = 0.012,
+    camera_streams: Sequence[str] | None = None,
+    check_3d: bool | None = None,
+) -> list[TrackResult]:
+    """All of :func:`iter_track_traverse`'s results, in frame order (same arguments)."""
+    return list(
+        iter_track_traverse(
+            traverse,
+            method=method,
+            params=params,
+            joint_sigma_rad=joint_sigma_rad,
+            camera_streams=camera_streams,
+            check_3d=check_3d,
+        )
+    )
+
+
+def _read_image(tr: Traverse, cap: Capture) -> tuple[NDArray[Any] | None, str]:
+    """The capture's image, or None and ``"missing_image:<the problem, naming the file>"``."""
+    try:
+        return tr.image(cap), ""
+    except DatasetError as err:
+        return None, f"missing_image:{err}"

@@ -72,9 +72,11 @@ def test_create_fills_what_is_not_given() -> None:
 
 
 def test_invariants() -> None:
-    with pytest.raises(ValueError, match="status: expected one of tracked, fallback, lost"):
+    with pytest.raises(
+        ValueError, match="status: expected one of tracked, fallback, lost, missing_image"
+    ):
         TrackResult.create(frame=0, camera="c", method="m", status="ok")  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match="a lost result has no pixel"):
+    with pytest.raises(ValueError, match="a 'lost' result has no pixel"):
         TrackResult.create(frame=0, camera="c", method="m", status="lost", pixel=[1.0, 2.0])
     with pytest.raises(ValueError, match="needs a finite pixel"):
         TrackResult.create(frame=0, camera="c", method="m", status="fallback")

@@ -241,3 +241,33 @@ def test_body_tracker_starts_only_at_a_verified_handoff(
     assert body and all(r.status != "tracked" for r in body)
     assert all(r.reason.startswith("handoff_projection+ncc_") for r in body if r.ok)
     assert fakes[0].starts == 1 and all(f.starts == 0 for f in fakes[1:])  # mast only
+
+
+def test_unreadable_image_is_a_result_naming_the_file_and_the_run_goes_on(
+    clear: Traverse, clear_results: list[TrackResult], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    mast = [r for r in clear_results if r.camera == clear.designation.camera]  # type: ignore[union-attr]
+    broken = clear.capture(mast[1].frame, mast[1].camera)
+    real_image = Traverse.image
+
+    def image(self: Traverse, capture: Any, **kw: Any) -> Any:
+        cap = self._get(capture)
+        if cap.frame == broken.frame and cap.camera == broken.camera:
+            msg = f"{self.where(cap)}: {cap.image}: cannot decode the image (truncated PNG)"
+            raise DatasetError(msg)
+        return real_image(self, capture, **kw)
+
+    monkeypatch.setattr(Traverse, "image", image)
+    results = track_traverse(clear, params=PARAMS)
+    assert len(results) == len(clear_results)
+    bad = [r for r in results if r.status == "missing_image"]
+    assert [(r.frame, r.camera) for r in bad] == [(broken.frame, broken.camera)]
+    assert broken.image in bad[0].reason and not bad[0].ok
+    assert not np.any(np.isfinite(bad[0].pixel))
+    # the images after it still get answers (the first across a doubled step may be a
+    # flagged fallback); the tracked ones are within a pixel of the truth
+    after = [r for r in results if r.camera == broken.camera and r.frame > broken.frame]
+    assert after and all(r.ok for r in after) and after[-1].status == "tracked"
+    assert max(error_px(clear, r) for r in after if r.status == "tracked") < 1.0
+    # a round trip through the CSV keeps the status
+    assert TrackResult.from_row(bad[0].to_row()).status == "missing_image"
