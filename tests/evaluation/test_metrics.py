@@ -62,7 +62,7 @@ def test_errors_and_failure_counts() -> None:
     assert s["final_mast_error_px"] == 10.0
     assert s["body"]["median"] == 1.0
     assert s["mast"]["n"] == 3
-    assert s["status"] == {"tracked": 3, "fallback": 1, "lost": 1}
+    assert s["status"] == {"tracked": 3, "fallback": 1, "lost": 1, "missing_image": 0}
     assert s["time_ms"] == 2.0  # the update alone, without prediction and 3D check
     assert s["check_ms"] == 1.0
 
