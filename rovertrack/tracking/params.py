@@ -72,6 +72,10 @@ class TrackerParams:
     reanchor_scale : float, (1, 10]
         New templates are cut from the current image when a singular value of the warp's
         linear part leaves ``[1 / reanchor_scale, reanchor_scale]``.
+    reanchor_min_ncc, reanchor_min_zncc : float, [-1, 1]
+        ... or when a tracked image's coarse NCC peak, or its refined zero-mean NCC, falls
+        below these: the target's appearance has changed since the anchor (a moving sun
+        moves the shadows); the next change on top of it would lose the match.
     saturation : float, (0, 1]
         Pixels at or above this (images in [0, 1]) carry no information: NCC and LK ignore
         them.
@@ -114,8 +118,10 @@ class TrackerParams:
     lk_max_offset_px: float = 8.0
     lk_combine: str = "median"
     lk_affine: bool = True
-    normalize_sigma_px: float = 0.0
+    normalize_sigma_px: float = 8.0
     normalize_floor: float = 0.01
+    reanchor_min_ncc: float = 0.85
+    reanchor_min_zncc: float = 0.97
 
     def __post_init__(self) -> None:
         hints = get_type_hints(type(self))
@@ -220,6 +226,8 @@ _RANGES: dict[str, tuple[Any, str]] = {
     "saturation": _between(0, 1, open_lo=True),
     "normalize_sigma_px": _between(0, 64),
     "normalize_floor": _between(0, 1, open_lo=True),
+    "reanchor_min_ncc": _between(-1, 1),
+    "reanchor_min_zncc": _between(-1, 1),
 }
 
 

@@ -52,8 +52,9 @@ _WARP_COLUMNS = tuple(f"warp_{i}{j}" for i in range(2) for j in range(3))
 #: Columns of :meth:`TrackResult.to_row`, in order (``frame`` and the text columns first).
 RESULT_COLUMNS: tuple[str, ...] = (
     "frame", *_TEXT_COLUMNS, "u", "v", *_WARP_COLUMNS,
-    "pred_u", "pred_v", "search_half_u", "search_half_v", "ncc_u", "ncc_v", "ncc_score",
-    "lk_zncc", "template_half_px",
+    "pred_u", "pred_v", "pred_cov_uu", "pred_cov_uv", "pred_cov_vv",
+    "search_half_u", "search_half_v", "ncc_u", "ncc_v", "ncc_score", "lk_zncc",
+    "template_half_px",
     "point_world_x_m", "point_world_y_m", "point_world_z_m", "check_3d_m",
     *(f"time_{s}_ms" for s in TIMING_STAGES),
 )  # fmt: skip
@@ -110,6 +111,8 @@ class TrackResult:
         ``A x + t``; NaN when the method has none.
     predicted_pixel : (2,) ndarray of float64
         The prediction the tracker was given (NaN when none).
+    predicted_cov : (2, 2) ndarray of float64
+        Its covariance, pixels squared (NaN when unknown).
     search_half_size : (float, float)
         Half width and half height of the search window around it, pixels.
     ncc_pixel : (2,) ndarray of float64
@@ -140,6 +143,7 @@ class TrackResult:
     pixel: FloatArray
     warp: FloatArray
     predicted_pixel: FloatArray
+    predicted_cov: FloatArray
     search_half_size: tuple[float, float]
     ncc_pixel: FloatArray
     ncc_score: float
@@ -158,6 +162,7 @@ class TrackResult:
         put(self, "pixel", _array(self.pixel, (2,), "pixel"))
         put(self, "warp", _array(self.warp, (2, 3), "warp"))
         put(self, "predicted_pixel", _array(self.predicted_pixel, (2,), "predicted_pixel"))
+        put(self, "predicted_cov", _array(self.predicted_cov, (2, 2), "predicted_cov"))
         put(self, "ncc_pixel", _array(self.ncc_pixel, (2,), "ncc_pixel"))
         put(self, "point_world", _array(self.point_world, (3,), "point_world"))
         half = tuple(float(x) for x in self.search_half_size)
@@ -190,6 +195,7 @@ class TrackResult:
         pixel: ArrayLike | None = None,
         warp: ArrayLike | None = None,
         predicted_pixel: ArrayLike | None = None,
+        predicted_cov: ArrayLike | None = None,
         search_half_size: tuple[float, float] = (math.nan, math.nan),
         ncc_pixel: ArrayLike | None = None,
         ncc_score: float = math.nan,
@@ -222,6 +228,7 @@ class TrackResult:
             pixel=nan2 if pixel is None else arr(pixel),
             warp=np.full((2, 3), np.nan) if warp is None else arr(warp),
             predicted_pixel=nan2 if predicted_pixel is None else arr(predicted_pixel),
+            predicted_cov=np.full((2, 2), np.nan) if predicted_cov is None else arr(predicted_cov),
             search_half_size=search_half_size,
             ncc_pixel=nan2 if ncc_pixel is None else arr(ncc_pixel),
             ncc_score=ncc_score,
@@ -264,6 +271,9 @@ class TrackResult:
             {
                 "pred_u": float(self.predicted_pixel[0]),
                 "pred_v": float(self.predicted_pixel[1]),
+                "pred_cov_uu": float(self.predicted_cov[0, 0]),
+                "pred_cov_uv": float(self.predicted_cov[0, 1]),
+                "pred_cov_vv": float(self.predicted_cov[1, 1]),
                 "search_half_u": self.search_half_size[0],
                 "search_half_v": self.search_half_size[1],
                 "ncc_u": float(self.ncc_pixel[0]),
@@ -323,6 +333,12 @@ class TrackResult:
                 pixel=np.array([num["u"], num["v"]]),
                 warp=np.array([num[c] for c in _WARP_COLUMNS]).reshape(2, 3),
                 predicted_pixel=np.array([num["pred_u"], num["pred_v"]]),
+                predicted_cov=np.array(
+                    [
+                        [num["pred_cov_uu"], num["pred_cov_uv"]],
+                        [num["pred_cov_uv"], num["pred_cov_vv"]],
+                    ]
+                ),
                 search_half_size=(num["search_half_u"], num["search_half_v"]),
                 ncc_pixel=np.array([num["ncc_u"], num["ncc_v"]]),
                 ncc_score=num["ncc_score"],

@@ -13,7 +13,10 @@
    the current 3D target, the estimated pose and the measured joint angles
    (:func:`~rovertrack.pointing.predict_pixel`; covariance from the target's, the joints'
    ``joint_sigma_rad`` and the growth of the pose covariance since the target was measured);
-   ``expected_scale`` is the ratio of the ranges. The tracker's answer is then checked in 3D.
+   ``expected_scale`` is the ratio of the ranges, and our tracker also gets ``expected_warp``,
+   the whole change of the target's image since the previous image (scale, rotation,
+   foreshortening: :func:`~rovertrack.tracking.warp_prediction.predict_warp` from the two
+   estimated camera models and the 3D target). The tracker's answer is then checked in 3D.
 3. **3D check**: the answer is matched into the other image of the stereo pair and triangulated
    (:func:`~rovertrack.pointing.designate` at the answer). A point farther from the current 3D
    target than ``check_3d_max_m + n_sigma * sigma`` (``sigma``: first-order standard deviation
@@ -59,6 +62,7 @@ from rovertrack.tracking.params import TrackerParams
 from rovertrack.tracking.result import TrackResult
 from rovertrack.tracking.results_io import read_results, write_results
 from rovertrack.tracking.tracker import Tracker, TrackerLike
+from rovertrack.tracking.warp_prediction import predict_warp
 
 if TYPE_CHECKING:
     from rovertrack.datasets import Capture, Traverse
@@ -417,6 +421,7 @@ def iter_track_traverse(
     trackers[des.camera].start(image0, pixel0)
     started = {des.camera}
     last_range = {des.camera: run.range_to_target(cap0)}
+    last_model = {des.camera: tr.camera_model(cap0, "world")}
     for cap in later:
         cam = cap.camera
         image, problem = _read_image(tr, cap)
@@ -435,6 +440,7 @@ def iter_track_traverse(
             if ok:
                 started.add(cam)
                 last_range[cam] = run.range_to_target(cap)
+                last_model[cam] = tr.camera_model(cap, "world")
             yield res
             continue
         t0 = time.perf_counter()
@@ -444,8 +450,20 @@ def iter_track_traverse(
         scale = last_range[cam] / rng if rng > 0 and math.isfinite(rng) else 1.0
         last_range[cam] = rng
         tracker = trackers[cam]
-        res = tracker.update(image, pred, frame=cap.frame, camera=cam, expected_scale=scale)
-        res = dataclasses.replace(res, timings_ms={**res.timings_ms, "predict": t_pred})
+        extra: dict[str, Any] = {}
+        if isinstance(tracker, Tracker):
+            # Our tracker takes the whole predicted change of the target's image (rotation
+            # and foreshortening too); the baselines get the range ratio, as in their designs.
+            model = tr.camera_model(cap, "world")
+            assert run.target is not None
+            extra["expected_warp"] = predict_warp(last_model[cam], model, run.target.point_world)
+            last_model[cam] = model
+        res = tracker.update(
+            image, pred, frame=cap.frame, camera=cam, expected_scale=scale, **extra
+        )
+        res = dataclasses.replace(
+            res, predicted_cov=pred.cov_px, timings_ms={**res.timings_ms, "predict": t_pred}
+        )
         if res.ok:
             res = run.check(res, cap, pred, getattr(tracker, "reject_last", None), image)
         timings = dict(res.timings_ms)

@@ -5,9 +5,11 @@ image (the designation image, or the image of a re-anchor): the coarse NCC sourc
 ``ncc_level`` and the Lucas-Kanade templates of every size. A :class:`Crop` is the pyramid of
 the part of an image a stage needs: only that part is ever filtered (never a whole image); its
 origin is a multiple of ``2**(levels - 1)`` so its pyramid grid is the whole image's. With
-``normalize_sigma_px > 0`` Lucas-Kanade matches the pyramid of the locally normalised crop
-(:func:`~rovertrack.tracking.photometric.local_normalize`) while the coarse NCC keeps the raw
-intensities (the rock's large-scale shading is what makes the coarse search unambiguous).
+``normalize_sigma_px > 0`` (the default) the coarse NCC and Lucas-Kanade both match the
+pyramid of the locally normalised crop (:func:`~rovertrack.tracking.photometric.local_normalize`):
+the albedo's texture, not the shading that a moving sun shifts across the rock (on the
+benchmark's moving-sun traverse the raw NCC peak walked 6-60 px off the target within a few
+stops; :attr:`Crop.images` keep the raw intensities).
 """
 
 from __future__ import annotations
@@ -50,9 +52,9 @@ class Crop:
     """The pyramid of a crop of an image; pixel ``p`` of the image is ``p - origin`` here."""
 
     origin: FloatArray  # (u, v) of the crop's top-left pixel, multiples of 2**(levels - 1)
-    images: list[NDArray[np.float32]]  # raw intensities (the coarse NCC search)
+    images: list[NDArray[np.float32]]  # raw intensities
     masks: list[NDArray[np.bool_]]
-    lk_images: list[NDArray[np.float32]]  # what Lucas-Kanade matches (locally normalised)
+    lk_images: list[NDArray[np.float32]]  # what NCC and LK match (locally normalised)
 
 
 def cut_crop(
@@ -61,12 +63,16 @@ def cut_crop(
     centre: FloatArray,
     reach: tuple[float, float],
     params: TrackerParams,
+    *,
+    scale: float = 1.0,
 ) -> Crop | None:
     """Pyramid and validity masks of the part of ``img`` within ``reach`` of ``centre``.
 
     Only this crop is filtered (never the whole image); its origin is a multiple of
     ``2**(levels - 1)`` so its pyramid grid is the whole image's. Saturated pixels and
-    those outside ``mask`` are invalid. None when the crop misses the image.
+    those outside ``mask`` are invalid. None when the crop misses the image. ``scale``: the
+    target's size here relative to the anchor's; the local normalisation's Gaussian grows
+    with it, so that both images are normalised over the same part of the scene.
     """
     from rovertrack.tracking.pyramid import build_pyramid, valid_mask
 
@@ -91,7 +97,7 @@ def cut_crop(
 
         flat = local_normalize(
             part,
-            sigma_px=params.normalize_sigma_px,
+            sigma_px=params.normalize_sigma_px * float(scale),
             valid=valid,
             floor=params.normalize_floor,
         )
@@ -129,7 +135,7 @@ def cut_anchor(
     return Anchor(
         pixel=pixel.copy(),
         origin=crop.origin,
-        ncc_image=np.ascontiguousarray(crop.images[L], dtype=np.float32),
+        ncc_image=np.ascontiguousarray(crop.lk_images[L], dtype=np.float32),
         ncc_valid=np.asarray(crop.masks[L], dtype=np.float32),
         lk=lk,
         lk_fine=fine,

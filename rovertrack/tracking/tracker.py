@@ -347,6 +347,7 @@ class Tracker:
         camera: str,
         mask: NDArray[np.bool_] | None = None,
         expected_scale: float = 1.0,
+        expected_warp: ArrayLike | None = None,
     ) -> TrackResult:
         """Find the target in a new image of the stream.
 
@@ -365,6 +366,11 @@ class Tracker:
         expected_scale : float
             Predicted ratio of the target's apparent size here to its size in the previous
             image (e.g. previous range / current range); scales the warp before the search.
+        expected_warp : (2, 2) array_like, optional
+            The predicted linear change of the target's image since the previous image
+            (:func:`~rovertrack.tracking.warp_prediction.predict_warp`: scale, rotation,
+            foreshortening); when given (finite, positive determinant) it multiplies the warp
+            instead of ``expected_scale``.
 
         Returns
         -------
@@ -392,6 +398,13 @@ class Tracker:
         p, state = self.params, self._state
         self._saved = state
         A_pred = state.A * s
+        if expected_warp is not None:
+            E = np.asarray(expected_warp, dtype=np.float64)
+            if E.shape != (2, 2):
+                msg = f"expected_warp: expected a (2, 2) linear map, got shape {E.shape}"
+                raise ShapeError(msg)
+            if np.all(np.isfinite(E)) and float(np.linalg.det(E)) > 0:
+                A_pred = E @ state.A
         timings: dict[str, float] = {}
         half = search_window(prediction, p)
         common: dict[str, Any] = {
@@ -419,17 +432,19 @@ class Tracker:
         grow = float(np.linalg.svd(A_pred, compute_uv=False)[0])
         margin = max(p.ncc_template_half_px, max(p.lk_template_half_px) * max(grow, 1.0))
         margin += p.lk_max_offset_px + 4 * 2 ** (pyramid_levels(p) - 1) + 4
-        crop = cut_crop(img, m, prediction.pixel, (half[0] + margin, half[1] + margin), p)
+        size = math.sqrt(float(np.linalg.det(A_pred)))
+        reach = (half[0] + margin, half[1] + margin)
+        crop = cut_crop(img, m, prediction.pixel, reach, p, scale=size)
         timings["pyramid"] = 1e3 * (time.perf_counter() - t)
         if crop is None:
             return done("lost", "outside_image", lost_state)
-        pyr, masks, origin = crop.images, crop.masks, crop.origin
+        masks, origin = crop.masks, crop.origin
 
         t = time.perf_counter()
         L = p.ncc_level
         tpl, tmask = ncc_template(state.anchor, A_pred, p)
         match = ncc_search(
-            pyr[L],
+            crop.lk_images[L],
             tpl,
             to_level(prediction.pixel - origin, L),
             (half[0] / 2**L, half[1] / 2**L),
@@ -464,7 +479,8 @@ class Tracker:
         W[:, 2] += origin
         notes = ["reacquired"] if state.lost else []
         anchor, A_new = state.anchor, W[:, :2].copy()
-        if self._out_of_scale(A_new):
+        changed = zncc < p.reanchor_min_zncc or match.score < p.reanchor_min_ncc
+        if self._out_of_scale(A_new) or changed:
             anchor, A_new = cut_anchor(img, m, W[:, 2].copy(), p), np.eye(2)
             notes.append("reanchored")
         return done(

@@ -17,7 +17,7 @@ def image(seed: int = 0, size: int = 200) -> np.ndarray:
 
 
 def test_crop_lies_on_the_image_pyramid_grid() -> None:
-    p = TrackerParams()
+    p = TrackerParams(normalize_sigma_px=0.0)
     img = image()
     crop = cut_crop(img, None, np.array([97.3, 101.8]), (30.0, 20.0), p)
     assert crop is not None and len(crop.images) == pyramid_levels(p) == 3
@@ -31,7 +31,7 @@ def test_crop_lies_on_the_image_pyramid_grid() -> None:
     assert cut_crop(img, None, np.array([500.0, 500.0]), (10.0, 10.0), p) is None
 
 
-def test_normalised_crop_feeds_lucas_kanade_only() -> None:
+def test_normalised_crop_feeds_ncc_and_lucas_kanade() -> None:
     p = TrackerParams(normalize_sigma_px=4.0)
     img = image(1)
     crop = cut_crop(img, None, np.array([100.0, 100.0]), (40.0, 40.0), p)

@@ -142,7 +142,10 @@ def test_masked_pixels_are_ignored(tracker: Tracker, base: NDArray[np.float32]) 
     garbage = rng.random((h - 2, 2 * h + 1), dtype=np.float32)
     img[v + 3 : v + h + 1, u - h : u + h + 1] = garbage  # the lower half of the templates ...
     mask[v + 3 : v + h + 1, u - h : u + h + 1] = False  # ... is garbage the caller marks invalid
-    r = tracker.update(img, prediction(1), frame=1, camera="cam", mask=mask)
+    # Raw intensities: the local normalisation would take the mask's edge into its sums.
+    raw = Tracker(TrackerParams(normalize_sigma_px=0.0))
+    raw.start(base, P0)
+    r = raw.update(img, prediction(1), frame=1, camera="cam", mask=mask)
     assert r.status == "tracked", r.reason
     assert float(np.hypot(*(r.pixel - TARGETS[1]))) < 0.1
 
@@ -253,3 +256,48 @@ def test_bad_input(base: NDArray[np.float32]) -> None:
         t.update(base, prediction(1), frame=1, camera="cam", expected_scale=0.0)
     with pytest.raises(TypeError, match="TrackerParams"):
         Tracker({"ncc_level": 1})  # type: ignore[arg-type]
+
+
+def test_expected_warp_carries_a_rotation_the_scale_alone_misses(
+    base: NDArray[np.float32],
+) -> None:
+    # The image turns by 15 deg about the target and grows 1.1x (a pointed camera's roll as
+    # the rover turns close to the rock): the predicted linear change lets NCC and LK match.
+    a = math.radians(15.0)
+    E = 1.1 * np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    target = np.array([171.3, 152.6])
+    M = np.hstack([E, (target - E @ P0)[:, None]])
+    img = cv2.warpAffine(
+        base, M, (SIZE, SIZE), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT
+    )
+    pred = Prediction("ok", "", target + np.array([9.0, -7.0]), np.diag([144.0, 144.0]), "cam")
+    with_warp = Tracker(TrackerParams())
+    with_warp.start(base, P0)
+    r = with_warp.update(img, pred, frame=1, camera="cam", expected_warp=E)
+    assert r.status == "tracked", r.reason
+    assert float(np.hypot(*(r.pixel - target))) < 0.1
+    assert np.allclose(r.warp[:, :2], E, atol=0.01)
+    scale_only = Tracker(TrackerParams())
+    scale_only.start(base, P0)
+    r2 = scale_only.update(img, pred, frame=1, camera="cam", expected_scale=1.1)
+    assert r2.status != "tracked" or float(np.hypot(*(r2.pixel - target))) > 0.5
+    with pytest.raises(ShapeError, match="expected_warp"):
+        with_warp.update(img, pred, frame=2, camera="cam", expected_warp=np.eye(3))
+
+
+def test_appearance_change_reanchors(base: NDArray[np.float32]) -> None:
+    # The same geometry, but the target's shading changes (a shadow edge moves across it):
+    # tracked, and the templates are re-cut because the match's NCC fell below the bound.
+    t = Tracker(TrackerParams())
+    t.start(base, P0)
+    img = frame(base, 1)
+    u, v = (round(x) for x in TARGETS[1])
+    img[v - 40 : v - 12, u - 40 : u + 40] *= 0.3  # a shadow over the context above it
+    r = t.update(img, prediction(1), frame=1, camera="cam")
+    assert r.status == "tracked", r.reason
+    assert float(np.hypot(*(r.pixel - TARGETS[1]))) < 0.3
+    assert "reanchored" in r.reasons
+    assert r.ncc_score < TrackerParams().reanchor_min_ncc or (
+        r.lk_zncc < TrackerParams().reanchor_min_zncc
+    )
+    assert np.allclose(t.anchor_pixel, r.pixel)
