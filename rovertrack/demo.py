@@ -1,30 +1,26 @@
-"""``make demo``: simulate the embedded default traverse and run the stages that exist on it.
+"""``make demo``: the main job on the embedded default traverse, and where its outputs are.
 
 1. **simulate** the demo traverse (``rovertrack simulate OUT --preset demo``): a 10 m approach to a
    rock in a Mars-Yard-like field, 1024x1024 mast and hazard images with ground truth; a
-   traverse already there with the same parameters is reused;
+   traverse already there with the same parameters is reused (about 45 s the first time);
 2. **validate** it (``rovertrack validate``) and draw its **contact sheet**;
-3. **designate** the target from the panorama's stereo pair at the designated pixel, as the rover
-   would (models at the logged joint angles), and compare with the true target;
-4. **exact pointing**: how far from the commanded pixel the target landed at every approach stop
-   (the simulated rover pointed its mast with exact pointing at the target as it knew it), and
-   what exact and naive pointing give with perfect knowledge;
-5. **prediction**: the predicted pixel of the designated target at every mast frame, from the pose
-   estimate and its covariance, and whether the true pixel lies in the 95 % ellipse;
-6. **tracking** (``rovertrack track``): the target followed through the mast images and, from the
-   handoff stop on, the front hazard camera; results in ``tracking/results.csv`` and their
-   accuracy against the truth.
+3. **designate** the target from the panorama's stereo pair as the rover would (models at the
+   logged joint angles) and with perfect calibration, against the true target; and how **exact
+   pointing** did along the approach;
+4. **run** the pipeline on it (``rovertrack run``: designation, approach tracking in the mast
+   camera, handoff, base-placement tracking in the body camera, metrics): ``run/demo/frames.csv``,
+   ``run/demo/metrics.json``, ``run/demo/overlays/``, ``run/summary.csv``;
+5. **report** (``rovertrack report``): ``run/report.html``, one self-contained page;
+6. **video** (``rovertrack video``): ``run/demo.mp4``, H.264, mast and body views side by side.
 
-The mast-to-body handoff (dense stereo reprojection), overlays, report and video come with the
-later stages (``rovertrack run``). Outputs go to ``out/demo`` (or the folder given):
-``traverse/``, ``contact_sheet.png``, ``tracking/``, ``summary.json``.
+Outputs go to ``out/demo`` (or the folder given). Exit code: 0, or 1 when the traverse does not
+validate or the run completed with problems.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -125,60 +121,16 @@ def _pointing(tr: Any) -> dict[str, Any]:
     }
 
 
-def _prediction(tr: Any, des: Any, pointing_sigma_rad: float) -> dict[str, Any]:
-    """Predict the designated target in every later mast frame, from the pose estimate, its
-    covariance, the designation's covariance and the head's pointing accuracy."""
-    from rovertrack.pointing import n_sigma_for_probability, predict_pixel
-
-    n95 = n_sigma_for_probability(0.95)
-    joint_cov = np.eye(2) * pointing_sigma_rad**2
-    inside, half, err = [], [], []
-    for c in tr.captures:
-        if c.camera != "mast_left" or c.stop == 0 or c.target_visibility != "visible":
-            continue
-        p = predict_pixel(
-            tr.rig,
-            "mast_left",
-            des.point_world,
-            c.T_world_from_rover_est,
-            tr.joints(c),
-            pose_cov=c.pose_cov_est,
-            target_cov=des.cov_world,
-            joint_cov=joint_cov,
-        )
-        if p.status != "ok":
-            continue
-        inside.append(bool(p.contains(c.target_pixel_true, n_sigma=n95)))
-        half.append(float(max(p.search_half_size(n_sigma=n95))))
-        err.append(float(np.linalg.norm(p.pixel - c.target_pixel_true)))
-    return {
-        "joint_sigma_rad": pointing_sigma_rad,
-        "frames": len(inside),
-        "true_pixel_in_95pct_ellipse": float(np.mean(inside)) if inside else math.nan,
-        "prediction_error_px": _stats(err),
-        "search_half_size_px": _stats(half),
-    }
-
-
-def _tracking(tr: Any, out: Path) -> dict[str, Any]:
-    """Track the designated target with rovertrack's tracker; accuracy against the truth."""
-    from rovertrack.evaluation.metrics import image_errors, summarize
-    from rovertrack.tracking import track_traverse, write_results
-
-    results = track_traverse(tr, method="rovertrack")
-    write_results(results, out)
-    later = [r for r in results if r.reason != "designated"]  # not the designation image
-    s = summarize(image_errors(tr, later))
-    return {"results": str(out / "results.csv"), **s}
-
-
-def run(out_dir: Path, preset: str = "demo") -> dict[str, Any]:
+def run(out_dir: Path, preset: str = "demo", *, quiet: bool = False) -> dict[str, Any]:
     """Run the demo and return its summary (also written to ``out_dir/summary.json``)."""
     import cv2
 
     from rovertrack.datasets import open_traverse, validate_traverse
     from rovertrack.evaluation.contact_sheet import contact_sheet
+    from rovertrack.evaluation.report import write_report
+    from rovertrack.evaluation.video import write_video
     from rovertrack.fileio import atomic_write_bytes, atomic_write_text
+    from rovertrack.pipeline import run_batch
     from rovertrack.sim.config import load_config
     from rovertrack.sim.scenario import made_with, simulate
 
@@ -210,10 +162,22 @@ def run(out_dir: Path, preset: str = "demo") -> dict[str, Any]:
         des = _designation(tr, cfg.scenario.pointing_sigma_rad)
         summary["designation"] = des["summary"]
         summary["pointing"] = _pointing(tr)
-        if des["result"].status == "ok":
-            sigma = cfg.scenario.pointing_sigma_rad
-            summary["prediction"] = _prediction(tr, des["result"], sigma)
-        summary["tracking"] = _tracking(tr, out_dir / "tracking")
+    run_dir = out_dir / "run"
+    batch = run_batch([traverse], run_dir, names=["demo"], quiet=quiet, resume=False)
+    outcome = batch.outcomes[0]
+    video = write_video(run_dir, run_dir / "demo.mp4")
+    summary["pipeline"] = {
+        "status": outcome.status,
+        "error": outcome.error,
+        "metrics": outcome.metrics,
+        "frames": str(run_dir / "demo" / "frames.csv"),
+        "overlays": str(run_dir / "demo" / "overlays"),
+        "metrics_json": str(run_dir / "demo" / "metrics.json"),
+        "summary_csv": str(batch.summary_csv),
+        "report": str(write_report(run_dir)),
+        "video": str(video.path),
+        "video_frames": video.frames,
+    }
     summary["runtime_s"] = time.perf_counter() - t0
     atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
@@ -225,10 +189,7 @@ def _print(s: dict[str, Any], out_dir: Path) -> None:
     v = s["validate"]
     print(f"validate: {'ok' if v['ok'] else 'PROBLEMS: ' + '; '.join(v['problems'][:3])}")
     d = s["designation"]
-    for key, what in (
-        ("onboard", "at the logged joint angles (+ head pointing accuracy)"),
-        ("calibrated", "at the true joint angles"),
-    ):
+    for key, what in (("onboard", "as the rover knows it"), ("calibrated", "perfectly calibrated")):
         e = d[key]
         if e["status"] == "ok":
             print(
@@ -238,41 +199,39 @@ def _print(s: dict[str, Any], out_dir: Path) -> None:
             )
         else:
             print(f"designation {what} failed: {e['reason']}")
-    p = s["pointing"]
-    off, ex, nv = (
-        p["target_off_commanded_px"],
-        p["exact_with_true_pose_px"],
-        p["naive_with_true_pose_px"],
-    )
-    print(
-        f"exact pointing during the approach: the target landed {off['median']:.1f} px "
-        f"(median, max {off['max']:.1f}) from the commanded pixel, from pose drift, stereo and "
-        f"kinematic pointing errors; with perfect knowledge exact pointing gives "
-        f"{ex['max']:.1e} px, naive pointing {nv['median']:.1f} px (median)"
-    )
-    if "prediction" in s:
-        q = s["prediction"]
+    off = s["pointing"]["target_off_commanded_px"]
+    if off.get("n"):
         print(
-            f"prediction over {q['frames']} mast frames: error "
-            f"{q['prediction_error_px']['median']:.1f} px (median); true pixel inside the 95 % "
-            f"ellipse in "
-            f"{100 * q['true_pixel_in_95pct_ellipse']:.0f} %; search half-size "
-            f"{q['search_half_size_px']['median']:.0f} px (median)"
+            f"exact pointing: the target landed {off['median']:.1f} px (median, max "
+            f"{off['max']:.1f}) from the commanded pixel (pose drift, stereo, joint errors)"
         )
-    if "tracking" in s:
-        k = s["tracking"]
+    p = s["pipeline"]
+    m = p["metrics"]
+    if m is None:
+        print(f"pipeline FAILED: {p['error']}")
+    else:
+
+        def px(x: float | None) -> str:
+            return "-" if x is None else f"{x:.2f} px"
+
         print(
-            f"tracking ({k['images']} images): mast error {k['mast']['median']:.2f} px median, "
-            f"{k['mast']['p95']:.2f} px p95; last mast image {k['final_mast_error_px']:.2f} px; "
-            f"body cameras {k['body']['median']:.2f} px median; {k['failures']} images > 5 px "
-            f"({k['unflagged']} not flagged); {k['time_ms']:.1f} ms per update"
+            f"tracking ({m['frames']} images: {m['tracked']} tracked, {m['fallback']} fallback, "
+            f"{m['lost']} lost, {m['missing_image']} missing): error median "
+            f"{px(m['median_err_px'])}, p95 {px(m['p95_err_px'])}; last mast image "
+            f"{px(m['final_err_px'])}; handoff {px(m['handoff_err_px'])}; 3D target "
+            + ("-" if m["target_err_m"] is None else f"{100 * m['target_err_m']:.1f} cm")
+            + f" from the truth; {m['runtime_s']:.1f} s"
         )
-    print("\nnot built yet: image-based handoff, overlays, report and video (issues 6-7)")
+        for prob in m["problems"]:
+            print(f"  problem: {prob}")
     print("outputs:")
-    print(f"  traverse       {t['path']}   (rovertrack validate / designate / contact-sheet)")
+    print(f"  traverse       {t['path']}")
     print(f"  contact sheet  {out_dir / 'contact_sheet.png'}")
-    if "tracking" in s:
-        print(f"  tracking       {s['tracking']['results']}")
+    print(f"  frames         {p['frames']}")
+    print(f"  overlays       {p['overlays']}/")
+    print(f"  metrics        {p['metrics_json']}")
+    print(f"  report         {p['report']}")
+    print(f"  video          {p['video']}  ({p['video_frames']} frames)")
     print(f"  summary        {out_dir / 'summary.json'}")
 
 
@@ -281,10 +240,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rovertrack.demo", description=__doc__)
     parser.add_argument("out_dir", nargs="?", type=Path, default=Path("out/demo"))
     parser.add_argument("--preset", default="demo")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    summary = run(args.out_dir, args.preset)
+    summary = run(args.out_dir, args.preset, quiet=args.quiet)
     _print(summary, args.out_dir)
-    return 0 if summary["validate"]["ok"] else 1
+    return 0 if summary["validate"]["ok"] and summary["pipeline"]["status"] == "ok" else 1
 
 
 if __name__ == "__main__":

@@ -27,15 +27,40 @@ _COMMANDS: dict[str, tuple[str, str, str]] = {
         "designate",
         "3D point under a designated pixel of a stereo pair, with its uncertainty.",
     ),
+    "handoff": (
+        "rovertrack.cli.handoff",
+        "handoff",
+        "Hand the target from the mast to a body camera at one stop (dense stereo).",
+    ),
     "import": ("rovertrack.cli.importers", "import_group", "Import traverses (PDS3 products)."),
     "point": ("rovertrack.cli.pointing", "point", "Exact mast pointing: pan/tilt onto a pixel."),
+    "report": (
+        "rovertrack.cli.pipeline",
+        "report",
+        "Write a run's self-contained HTML report (report.html).",
+    ),
+    "run": (
+        "rovertrack.cli.pipeline",
+        "run",
+        "Run traverses end to end: frames.csv, metrics.json, overlays.",
+    ),
     "simulate": ("rovertrack.cli.sim", "simulate", "Simulate a Mars-Yard traverse with truth."),
     "track": (
         "rovertrack.cli.tracking",
         "track",
         "Track the designated target through a traverse (results.csv).",
     ),
+    "tune": (
+        "rovertrack.cli.tune",
+        "tune",
+        "Tune tracker parameters against ground truth (optuna, local or dask).",
+    ),
     "validate": ("rovertrack.cli.datasets", "validate", "Check a traverse; report every problem."),
+    "video": (
+        "rovertrack.cli.pipeline",
+        "video",
+        "Write a run's overlay video (H.264 MP4), mast and body views side by side.",
+    ),
 }
 
 EXIT_USAGE = 2

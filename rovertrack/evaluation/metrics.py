@@ -19,7 +19,7 @@ import numpy as np
 
 from rovertrack.tracking.result import TRACK_STATUSES
 
-__all__ = ["FAILURE_PX", "image_errors", "summarize"]
+__all__ = ["FAILURE_PX", "image_errors", "summarize", "traverse_metrics"]
 
 #: An answer farther than this from the true pixel is a failure (the issue's 5 px).
 FAILURE_PX = 5.0
@@ -116,3 +116,134 @@ def summarize(rows: Sequence[dict[str, Any]], *, failure_px: float = FAILURE_PX)
         "time_ms": _stats([r["time_ms"] for r in rows])["median"],
         "check_ms": _stats([r.get("check_ms", math.nan) for r in rows])["median"],
     }
+
+
+def _frames_to_error_rows(frames: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """:func:`image_errors`-style rows from ``frames.csv`` rows (see rovertrack.pipeline.frames)."""
+    out = []
+    for f in frames:
+        timings = {
+            k[len("time_") : -len("_ms")]: float(v)
+            for k, v in f.items()
+            if k.startswith("time_") and k.endswith("_ms") and math.isfinite(float(v))
+        }
+        out.append(
+            {
+                "frame": int(f["frame"]),
+                "camera": str(f["camera"]),
+                "stop": int(f["stop"]),
+                "stage": str(f["stage"]),
+                "status": str(f["status"]),
+                "reason": str(f["reason"]),
+                "visible": f["visibility"] == "visible" and math.isfinite(float(f["u_true"])),
+                "error_px": float(f["err_px"]),
+                "time_ms": _update_ms(timings),
+                "check_ms": float(timings.get("check_3d", math.nan)),
+            }
+        )
+    return out
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def traverse_metrics(
+    frames: Sequence[Mapping[str, Any]],
+    *,
+    target_world: Any = None,
+    failure_px: float = FAILURE_PX,
+) -> dict[str, Any]:
+    """The metrics of one run of a traverse, from its ``frames.csv`` rows.
+
+    Parameters
+    ----------
+    frames : sequence of mapping
+        Typed rows of :func:`rovertrack.pipeline.frames.read_frames` (columns ``frame``,
+        ``camera``, ``stage``, ``status``, ``reason``, ``err_px``, ``u_true``, ``visibility``,
+        ``point_world_{x,y,z}_m`` and the ``time_*_ms`` timings).
+    target_world : (3,) array_like of float64, optional
+        The true target, metres in the world frame (``Traverse.target_world``).
+    failure_px : float
+        See the module docstring.
+
+    Returns
+    -------
+    dict
+        JSON-ready (None for "unknown"): ``frames``; the count of each status (``tracked``,
+        ``fallback``, ``lost``, ``missing_image``); ``median_err_px``, ``p95_err_px``,
+        ``max_err_px`` over every answered image with a visible target but the designation
+        image itself; ``final_err_px`` (the last mast image of the approach, the handoff stop
+        included); ``handoff_err_px`` (the first body-camera result that gives a pixel);
+        ``target_err_m`` (distance of the last verified 3D target, the point of the last
+        ``tracked`` result that has one, to ``target_world``); ``designation`` (status and
+        reason of the first row); ``problems`` (one line each: missing images, a failed
+        designation); ``summary`` (:func:`summarize` of the same images, timings left out);
+        ``timing`` (median update and 3D-check milliseconds).
+
+    Examples
+    --------
+    >>> row = dict(frame=0, camera="mast_left", stop=0, stage="panorama", status="tracked",
+    ...            reason="designated", err_px=0.0, u_true=5.0, visibility="visible",
+    ...            point_world_x_m=1.0, point_world_y_m=0.0, point_world_z_m=0.0)
+    >>> m = traverse_metrics([row], target_world=[1.0, 0.0, 0.1])
+    >>> m["frames"], m["tracked"], round(m["target_err_m"], 3), m["median_err_px"]
+    (1, 1, 0.1, None)
+    """
+    rows = _frames_to_error_rows(frames)
+    later = [r for r in rows if r["reason"] != "designated"]
+    s = summarize(later, failure_px=failure_px)
+    errs = s["all"]
+    body = [r for r in rows if not r["camera"].startswith("mast")]
+    handoff = next((r for r in body if r["status"] in ("tracked", "fallback")), None)
+    target_err = math.nan
+    if target_world is not None:
+        t = np.asarray(target_world, dtype=np.float64).reshape(3)
+        for f in reversed(frames):
+            p = np.array([float(f[f"point_world_{a}_m"]) for a in "xyz"])
+            if f["status"] == "tracked" and np.all(np.isfinite(p)):
+                target_err = float(np.linalg.norm(p - t))
+                break
+    problems = [
+        f"frame {r['frame']} {r['camera']}: {r['reason']}"
+        for r in rows
+        if r["status"] == "missing_image"
+    ]
+    first = rows[0] if rows else None
+    if first is not None and (
+        first["status"] == "missing_image" or first["reason"] != "designated"
+    ):
+        problems.insert(0, f"designation failed: {first['reason']}")
+    timing = {"update_ms_median": s.pop("time_ms"), "check_ms_median": s.pop("check_ms")}
+    counts = {k: int(sum(r["status"] == k for r in rows)) for k in TRACK_STATUSES}
+    return _json_ready(
+        {
+            "frames": len(rows),
+            **counts,
+            "median_err_px": errs["median"],
+            "p95_err_px": errs["p95"],
+            "max_err_px": errs["max"],
+            "final_err_px": s["final_mast_error_px"],
+            "handoff_err_px": handoff["error_px"] if handoff is not None else math.nan,
+            "target_err_m": target_err,
+            "designation": None
+            if first is None
+            else {"status": first["status"], "reason": first["reason"]},
+            "problems": problems,
+            "summary": s,
+            "timing": timing,
+        }
+    )
+
+
+def _json_ready(x: Any) -> Any:
+    """``x`` with NaN and infinities as None and numpy scalars as Python numbers."""
+    if isinstance(x, Mapping):
+        return {str(k): _json_ready(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_json_ready(v) for v in x]
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float):
+        return _finite(x)
+    return x

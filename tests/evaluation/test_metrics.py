@@ -72,3 +72,68 @@ def test_a_lost_visible_target_is_a_flagged_failure() -> None:
     s = summarize(image_errors(tr, [_res(1, "mast_left", "lost", [math.nan, math.nan])]))
     assert s["failures"] == 1 and s["flagged"] == 1 and s["unflagged"] == 0
     assert s["all"]["n"] == 0 and math.isnan(s["all"]["median"])
+
+
+def _frame(frame: int, camera: str, stage: str, status: str, err: float, **kw: Any) -> dict:
+    row = {
+        "frame": frame,
+        "camera": camera,
+        "stop": frame,
+        "stage": stage,
+        "status": status,
+        "reason": kw.pop("reason", ""),
+        "err_px": err,
+        "u_true": 1.0,
+        "visibility": kw.pop("visibility", "visible"),
+        "point_world_x_m": math.nan,
+        "point_world_y_m": math.nan,
+        "point_world_z_m": math.nan,
+        "time_total_ms": 5.0,
+        "time_predict_ms": 1.0,
+        "time_check_3d_ms": 2.0,
+    }
+    row.update(kw)
+    return row
+
+
+def test_traverse_metrics_of_frames_rows() -> None:
+    from rovertrack.evaluation.metrics import traverse_metrics
+
+    nan = math.nan
+    frames = [
+        _frame(0, "mast_left", "panorama", "tracked", 0.0, reason="designated",
+               point_world_x_m=1.0, point_world_y_m=0.0, point_world_z_m=0.0),
+        _frame(1, "mast_left", "approach", "tracked", 0.5,
+               point_world_x_m=2.0, point_world_y_m=0.0, point_world_z_m=0.0),
+        _frame(2, "mast_left", "approach", "missing_image", nan,
+               reason="missing_image:images/mast_left/000002.png: gone"),
+        _frame(3, "mast_left", "handoff", "fallback", 3.0,
+               point_world_x_m=9.0, point_world_y_m=9.0, point_world_z_m=9.0),  # not verified
+        _frame(4, "hazcam_front_left", "handoff", "lost", nan),
+        _frame(5, "hazcam_front_left", "base_placement", "tracked", 1.5,
+               point_world_x_m=2.0, point_world_y_m=0.3, point_world_z_m=0.4),
+        _frame(6, "hazcam_front_left", "base_placement", "tracked", nan, visibility="occluded"),
+    ]  # fmt: skip
+    m = traverse_metrics(frames, target_world=[2.0, 0.0, 0.0])
+    assert m["frames"] == 7 and m["tracked"] == 4 and m["lost"] == 1
+    assert m["missing_image"] == 1 and m["fallback"] == 1
+    assert m["median_err_px"] == 1.5  # 0.5, 3.0, 1.5: the designation image left out
+    assert m["max_err_px"] == 3.0
+    assert m["final_err_px"] == 3.0  # the last mast image (handoff stop)
+    assert m["handoff_err_px"] == 1.5  # the first body result that gives a pixel
+    assert m["target_err_m"] == pytest.approx(0.5)  # last tracked point: (2, 0.3, 0.4)
+    assert m["problems"] == ["frame 2 mast_left: missing_image:images/mast_left/000002.png: gone"]
+    assert m["timing"]["update_ms_median"] == 2.0
+    assert traverse_metrics(frames)["target_err_m"] is None  # no truth: unknown (JSON null)
+
+
+def test_traverse_metrics_flags_a_failed_designation() -> None:
+    from rovertrack.evaluation.metrics import traverse_metrics
+
+    frames = [
+        _frame(0, "mast_left", "panorama", "lost", math.nan, reason="designation_failed:x"),
+        _frame(1, "mast_left", "approach", "lost", math.nan, reason="designation_failed:x"),
+    ]
+    m = traverse_metrics(frames)
+    assert m["problems"] == ["designation failed: designation_failed:x"]
+    assert m["median_err_px"] is None and m["designation"]["status"] == "lost"

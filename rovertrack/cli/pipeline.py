@@ -1,0 +1,151 @@
+"""``rovertrack run``, ``report`` and ``video``: the batch pipeline and what reads its outputs."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import click
+
+__all__ = ["default_cache_dir", "report", "run", "video"]
+
+EXIT_INTERRUPTED = 130  # the shell's code for SIGINT
+
+
+def default_cache_dir() -> Path:
+    """Where the embedded default traverse is cached: ``$ROVERTRACK_CACHE``, else
+    ``$XDG_CACHE_HOME/rovertrack/traverses`` (``~/.cache/rovertrack/traverses``)."""
+    env = os.environ.get("ROVERTRACK_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "rovertrack" / "traverses"
+
+
+@click.command("run")
+@click.argument(
+    "traverses", nargs=-1, type=click.Path(exists=True, file_okay=False, path_type=Path)
+)
+@click.option(
+    "-o",
+    "--out",
+    "out",
+    default=Path("out/run"),
+    show_default=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Output folder: one subfolder per traverse, summary.csv, summary.json.",
+)
+@click.option("--method", default="rovertrack", show_default=True, help="Tracker to run.")
+@click.option(
+    "--params",
+    "params_file",
+    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    help="YAML or JSON file of tracker parameters.",
+)
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Change a parameter.")
+@click.option(
+    "--joint-sigma-rad",
+    type=click.FloatRange(min=0.0),
+    default=0.012,
+    show_default=True,
+    help="Pointing accuracy of the mast head per joint.",
+)
+@click.option("--resume", is_flag=True, help="Keep the work an earlier run finished.")
+@click.option("-j", "--jobs", type=click.IntRange(min=1), default=1, show_default=True)
+@click.option(
+    "--cache-dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Cache of the default traverse (default $ROVERTRACK_CACHE or ~/.cache/rovertrack).",
+)
+@click.option("-q", "--quiet", is_flag=True, help="No progress; print only the summary path.")
+def run(
+    traverses: tuple[Path, ...],
+    out: Path,
+    method: str,
+    params_file: Path | None,
+    overrides: tuple[str, ...],
+    joint_sigma_rad: float,
+    resume: bool,
+    jobs: int,
+    cache_dir: Path | None,
+    quiet: bool,
+) -> None:
+    """Run each TRAVERSE end to end: designation, approach tracking in the mast camera,
+    handoff, base-placement tracking in the body cameras, metrics.
+
+    Writes OUT/NAME/frames.csv (streamed as images finish), OUT/NAME/metrics.json,
+    OUT/NAME/overlays/*.png and OUT/summary.csv / summary.json. Without TRAVERSE it runs the
+    embedded default, the demo simulation (simulated once, then cached). Exit codes: 0 ok;
+    1 completed with problems (a missing image, a failed designation, a traverse that failed:
+    the others still run); 2 bad input.
+    """
+    from rovertrack.pipeline import default_traverse, format_summary, run_batch
+    from rovertrack.pipeline.progress import ProgressLine
+    from rovertrack.tracking.params import load_params
+    from rovertrack.tracking.run import make_method
+
+    params = load_params(params_file, overrides)
+    make_method(method, params)  # an unknown method fails before any work
+    paths = list(traverses)
+    if not paths:
+        say = None if quiet else ProgressLine().message
+        paths = [default_traverse(cache_dir or default_cache_dir(), say=say)]
+    try:
+        batch = run_batch(
+            paths,
+            out,
+            jobs=jobs,
+            method=method,
+            params=params,
+            joint_sigma_rad=joint_sigma_rad,
+            resume=resume,
+            quiet=quiet,
+        )
+    except KeyboardInterrupt:
+        click.echo(f"\ninterrupted: finish with rovertrack run ... -o {out} --resume", err=True)
+        raise SystemExit(EXIT_INTERRUPTED) from None
+    if not quiet:
+        click.echo(format_summary(batch.outcomes))
+    click.echo(str(batch.summary_csv))
+    raise SystemExit(batch.exit_code)
+
+
+@click.command("report")
+@click.argument("run_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option(
+    "-o",
+    "--out",
+    "out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="HTML file to write (default RUN_DIR/report.html).",
+)
+def report(run_dir: Path, out: Path | None) -> None:
+    """Write RUN_DIR/report.html: one self-contained page (plots, tables, overlays) from the
+    saved outputs of `rovertrack run`; tracking is never re-run."""
+    from rovertrack.evaluation.report import write_report
+
+    click.echo(str(write_report(run_dir, out)))
+
+
+@click.command("video")
+@click.argument("run_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option(
+    "-o",
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="MP4 file to write (H.264, yuv420p).",
+)
+@click.option("--traverse", "names", multiple=True, help="Only this traverse (repeatable).")
+@click.option("--fps", type=click.FloatRange(min=0.1, max=120.0), default=4.0, show_default=True)
+def video(run_dir: Path, out: Path, names: tuple[str, ...], fps: float) -> None:
+    """Write the overlays of RUN_DIR as an H.264 video, mast and body views side by side,
+    one video frame per image (per frames.csv row), from the saved outputs only."""
+    from rovertrack.evaluation.video import write_video
+
+    res = write_video(run_dir, out, traverses=names or None, fps=fps)
+    click.echo(f"{res.frames} frames, {res.width}x{res.height}, {res.seconds:.1f} s")
+    click.echo(str(res.path))

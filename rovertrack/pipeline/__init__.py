@@ -1,0 +1,47 @@
+"""The batch pipeline: the one place that knows the stage order of a run.
+
+Per traverse (:func:`run_traverse`, :mod:`~rovertrack.pipeline.traverse_run`):
+
+1. **designation** of the target pixel in 3D with the mast stereo pair;
+2. **approach tracking** in the mast camera (prediction, NCC, affine Lucas-Kanade, 3D check);
+3. **handoff** to the body (hazard) cameras;
+4. **base-placement tracking** in the body cameras;
+
+(1-4 are :func:`rovertrack.tracking.iter_track_traverse`, one result per image as it finishes,
+streamed to ``frames.csv`` with the truth, :mod:`~rovertrack.pipeline.frames`, and drawn into
+``overlays/``); then
+
+5. **metrics** against the ground truth (``metrics.json``,
+   :func:`rovertrack.evaluation.metrics.traverse_metrics`).
+
+Several traverses (:func:`run_batch`, :mod:`~rovertrack.pipeline.batch`) run in parallel
+processes, each in its own folder, with ``summary.csv`` / ``summary.json``. ``--resume`` keeps
+finished work (:mod:`~rovertrack.pipeline.state`). Reports and videos read these outputs
+(:mod:`rovertrack.evaluation.report`, :mod:`rovertrack.evaluation.video`).
+"""
+
+from rovertrack.pipeline.batch import (
+    EXIT_OK,
+    EXIT_PROBLEMS,
+    BatchOutcome,
+    default_traverse,
+    format_summary,
+    run_batch,
+)
+from rovertrack.pipeline.frames import FRAME_COLUMNS, read_frames, row_to_result
+from rovertrack.pipeline.traverse_run import TraverseOutcome, Work, run_traverse
+
+__all__ = [
+    "EXIT_OK",
+    "EXIT_PROBLEMS",
+    "FRAME_COLUMNS",
+    "BatchOutcome",
+    "TraverseOutcome",
+    "Work",
+    "default_traverse",
+    "format_summary",
+    "read_frames",
+    "row_to_result",
+    "run_batch",
+    "run_traverse",
+]

@@ -1,0 +1,279 @@
+"""Several traverses, each in its own output folder and process, and the summary table.
+
+:func:`run_batch` checks every input first (an unreadable traverse is bad input: a
+:class:`~rovertrack.errors.DatasetError` before any work), runs :func:`~rovertrack.pipeline.
+traverse_run.run_traverse` for each (``jobs > 1``: in parallel, spawned processes), and writes
+``OUT/summary.csv`` and ``OUT/summary.json`` (one row per traverse). A traverse whose run fails
+is recorded (status ``"failed"``, its error in the summary and in ``OUT/NAME/error.txt``, with
+the traceback when it is not a rovertrack error) and the others go on.
+
+:func:`default_traverse` is the embedded default: the demo simulation, generated once into a
+cache folder and reused while its configuration is unchanged.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import csv
+import io
+import json
+import multiprocessing
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rovertrack.errors import DatasetError, RovertrackError
+from rovertrack.fileio import atomic_write_text
+from rovertrack.pipeline.progress import ProgressLine
+from rovertrack.pipeline.provenance import provenance
+from rovertrack.pipeline.traverse_run import TraverseOutcome, run_traverse
+from rovertrack.tracking.params import TrackerParams
+
+__all__ = [
+    "EXIT_OK",
+    "EXIT_PROBLEMS",
+    "SUMMARY_COLUMNS",
+    "BatchOutcome",
+    "default_traverse",
+    "format_summary",
+    "run_batch",
+    "traverse_names",
+]
+
+EXIT_OK, EXIT_PROBLEMS = 0, 1
+SUMMARY_COLUMNS = (
+    "traverse", "status", "frames", "tracked", "fallback", "lost", "missing_image",
+    "median_err_px", "p95_err_px", "final_err_px", "handoff_err_px", "target_err_m",
+    "runtime_s", "problems",
+)  # fmt: skip
+ERROR_NAME = "error.txt"
+
+
+@dataclass(frozen=True)
+class BatchOutcome:
+    """The outcomes in input order, the summary files and the exit code (0 ok, 1 problems)."""
+
+    outcomes: list[TraverseOutcome]
+    summary_csv: Path
+    summary_json: Path
+
+    @property
+    def exit_code(self) -> int:
+        """0 when every traverse is ``"ok"``, else 1 (completed with problems)."""
+        return EXIT_OK if all(o.status == "ok" for o in self.outcomes) else EXIT_PROBLEMS
+
+
+def default_traverse(
+    cache_dir: str | Path, *, preset: str = "demo", say: Callable[[str], None] | None = None
+) -> Path:
+    """The embedded default traverse, simulated into ``cache_dir/PRESET`` the first time.
+
+    A traverse already there that was simulated with the same configuration is reused
+    (:func:`rovertrack.sim.scenario.made_with`); otherwise it is simulated again (the demo
+    preset takes about 45 s; ``say`` gets a line before and after each stop).
+    """
+    from rovertrack.sim.config import load_config
+    from rovertrack.sim.scenario import made_with, simulate
+
+    path = Path(cache_dir) / preset
+    cfg = load_config(preset)
+    if not made_with(path, cfg):
+        if say is not None:
+            say(f"simulating the {preset} traverse into {path} (once; it is cached) ...")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        simulate(cfg, path, overwrite=True, progress=say)
+    return path
+
+
+def traverse_names(traverses: Sequence[Path]) -> list[str]:
+    """Unique output-folder names: each traverse folder's name, ``_2``, ``_3`` on repeats.
+
+    Examples
+    --------
+    >>> traverse_names([Path("a/t"), Path("b/t"), Path("c/u")])
+    ['t', 't_2', 'u']
+    """
+    names: list[str] = []
+    for p in traverses:
+        base = p.resolve().name or "traverse"
+        name, k = base, 2
+        while name in names:
+            name, k = f"{base}_{k}", k + 1
+        names.append(name)
+    return names
+
+
+def _check_input(path: Path) -> None:
+    from rovertrack.datasets import open_traverse
+
+    with open_traverse(path) as tr:
+        if tr.designation is None:
+            msg = f"{path}: traverse.yaml: designation: the traverse has none to track"
+            raise DatasetError(msg)
+
+
+@dataclass(frozen=True)
+class _Job:
+    traverse: Path
+    out_dir: Path
+    name: str
+    method: str
+    params: TrackerParams
+    joint_sigma_rad: float
+    resume: bool
+    show_progress: bool
+    command: list[str]
+
+
+def _run_job(job: _Job) -> TraverseOutcome:
+    """One traverse; any failure becomes a ``"failed"`` outcome (the batch goes on)."""
+    err_path = job.out_dir / ERROR_NAME
+    try:
+        out = run_traverse(
+            job.traverse,
+            job.out_dir,
+            name=job.name,
+            method=job.method,
+            params=job.params,
+            joint_sigma_rad=job.joint_sigma_rad,
+            resume=job.resume,
+            progress=ProgressLine() if job.show_progress else None,
+            command=job.command,
+        )
+    except (RovertrackError, OSError) as err:
+        error = f"{type(err).__name__}: {err}"
+    except Exception:  # a bug in one traverse must not stop the others
+        error = traceback.format_exc()
+    else:
+        err_path.unlink(missing_ok=True)
+        return out
+    job.out_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(err_path, error if error.endswith("\n") else error + "\n")
+    return TraverseOutcome(job.name, str(job.traverse), str(job.out_dir), "failed", error)
+
+
+def _summary_row(o: TraverseOutcome) -> dict[str, Any]:
+    m = o.metrics or {}
+    row: dict[str, Any] = {c: m.get(c) for c in SUMMARY_COLUMNS}
+    problems = list(m.get("problems") or [])
+    if o.error:
+        problems.insert(0, o.error.strip().splitlines()[-1])
+    row.update(traverse=o.name, status=o.status, problems="; ".join(problems))
+    return row
+
+
+def _cell(x: Any) -> str:
+    if x is None:
+        return ""
+    if isinstance(x, float):
+        return f"{x:.6g}"
+    return str(x)
+
+
+def format_summary(outcomes: Sequence[TraverseOutcome]) -> str:
+    """The summary as an aligned text table (what ``rovertrack run`` prints)."""
+    cols = SUMMARY_COLUMNS[:-1]
+    rows = [[_cell(_summary_row(o)[c]) for c in cols] for o in outcomes]
+    widths = [max(len(c), *(len(r[i]) for r in rows)) for i, c in enumerate(cols)]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(cols, widths, strict=True))]
+    lines += ["  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)) for r in rows]
+    for o in outcomes:
+        for p in _summary_row(o)["problems"].split("; ") if _summary_row(o)["problems"] else []:
+            lines.append(f"{o.name}: {p}")
+    return "\n".join(lines)
+
+
+def run_batch(
+    traverses: Sequence[str | Path],
+    out_dir: str | Path,
+    *,
+    jobs: int = 1,
+    method: str = "rovertrack",
+    params: TrackerParams | None = None,
+    joint_sigma_rad: float = 0.012,
+    resume: bool = False,
+    quiet: bool = False,
+    command: list[str] | None = None,
+    names: Sequence[str] | None = None,
+) -> BatchOutcome:
+    """Run every traverse into ``out_dir/NAME`` and write the summary; see the module docstring.
+
+    Parameters
+    ----------
+    traverses : sequence of path
+        Traverse folders; names from :func:`traverse_names`.
+    jobs : int
+        Processes to run traverses in (1: in this process).
+    quiet : bool
+        No progress lines on stderr.
+    names : sequence of str, optional
+        Output-folder names, one per traverse (default :func:`traverse_names`).
+    method, params, joint_sigma_rad, resume, command
+        As :func:`~rovertrack.pipeline.traverse_run.run_traverse`.
+
+    Raises
+    ------
+    DatasetError
+        Before any work, for an input that is not a readable traverse with a designation.
+    """
+    paths = [Path(t) for t in traverses]
+    if not paths:
+        msg = "traverses: expected at least one traverse folder, got none"
+        raise DatasetError(msg)
+    for p in paths:
+        _check_input(p)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    params = TrackerParams() if params is None else params
+    cmd = list(provenance(command)["command"])
+    if names is not None and (len(names) != len(paths) or len(set(names)) != len(names)):
+        msg = f"names: expected {len(paths)} distinct names, got {list(names)}"
+        raise DatasetError(msg)
+    names = traverse_names(paths) if names is None else list(names)
+    parallel = jobs > 1 and len(paths) > 1
+    show = not quiet and not parallel
+    todo = [
+        _Job(p, out / n, n, method, params, joint_sigma_rad, resume, show, cmd)
+        for p, n in zip(paths, names, strict=True)
+    ]
+    say = None if quiet else ProgressLine().message
+    outcomes: list[TraverseOutcome | None] = [None] * len(todo)
+    if parallel:
+        ctx = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(min(jobs, len(todo)), mp_context=ctx) as ex:
+            futures = {ex.submit(_run_job, j): i for i, j in enumerate(todo)}
+            for k, fut in enumerate(concurrent.futures.as_completed(futures), start=1):
+                i = futures[fut]
+                outcomes[i] = fut.result()
+                if say is not None:
+                    say(f"[{k}/{len(todo)}] {todo[i].name}: {outcomes[i].status}")  # type: ignore[union-attr]
+    else:
+        for i, j in enumerate(todo):
+            outcomes[i] = _run_job(j)
+    done = [o for o in outcomes if o is not None]
+    for o in done:
+        if resume and say is not None and o.work.note and o.work.note != "no earlier run":
+            say(f"{o.name}: {o.work.note}")
+    return _write_summary(done, out, cmd)
+
+
+def _write_summary(outcomes: list[TraverseOutcome], out: Path, cmd: list[str]) -> BatchOutcome:
+    rows = [_summary_row(o) for o in outcomes]
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(SUMMARY_COLUMNS)
+    for r in rows:
+        writer.writerow([_cell(r[c]) for c in SUMMARY_COLUMNS])
+    csv_path, json_path = out / "summary.csv", out / "summary.json"
+    atomic_write_text(csv_path, buf.getvalue())
+    doc = {
+        "traverses": [
+            {**r, "folder": Path(o.out_dir).name, "path": o.traverse, "error": o.error}
+            for r, o in zip(rows, outcomes, strict=True)
+        ],
+        "provenance": provenance(cmd),
+    }
+    atomic_write_text(json_path, json.dumps(doc, indent=2) + "\n")
+    return BatchOutcome(outcomes, csv_path, json_path)
