@@ -1,75 +1,86 @@
-"""The start of a body-camera tracker at the handoff (a stand-in until issue 6).
+"""The start of a body-camera tracker at the handoff: the image-based handoff of issue 6.
 
-Until the real handoff (dense stereo reprojection, issue 6), a left hazard camera's tracker is
-started from the geometric projection of the current 3D target, refined by NCC against a
-template synthesised from the last verified mast image (:func:`handoff_template`). The start is
-reported with reason ``"handoff_projection"``. Only a start whose NCC matched and whose 3D check
-passed (status ``"tracked"``) starts the tracker; otherwise the bare projection is reported as
-``"fallback"`` (``"handoff_projection+ncc_<reason>"``) and the start is tried again on the next
-image: a tracker started at an unverified pixel would report that pixel's error as "tracked"
-in every later image (on the benchmark's seed 5 a 100 px projection error did).
+A left hazard camera's tracker is started where the mast's dense stereo, rendered into it,
+matches its image (:func:`rovertrack.handoff.core.image_handoff`, the paper's section 4):
+
+1. the mast stereo cloud of the capture where the 3D target was last verified
+   (``run.target.capture``, around ``run.target.pixel``; computed once per capture and cached
+   per run, :func:`mast_cloud`) is moved into the body image's rover frame by the estimated
+   motion (identity at the handoff stop itself);
+2. the target is the cloud's own point under the tracked mast pixel
+   (:meth:`~rovertrack.handoff.stereo.StereoCloud.point_at`), so that it and its texture are
+   placed by the same disparities;
+3. the synthetic image is matched against the body image (masked NCC then masked affine LK)
+   in the window of the prediction (``run.predict``) widened by the extrinsic calibration's
+   uncertainty (:func:`rovertrack.handoff.geometric.with_calibration`).
+
+Reasons: ``"handoff_image"`` for a refined match, ``"handoff_image+ncc_only:<why>"`` when
+only NCC matched (the NCC pixel, still a start when it passes the 3D check). Only a start
+whose match succeeded and whose 3D check passed (status ``"tracked"``) starts the tracker: a
+tracker started at an unverified pixel would report that pixel's error as "tracked" in every
+later image. Otherwise the prediction is reported as ``"fallback"`` with reason
+``"handoff_image+<why>"`` (``ncc_below_threshold``, ``ncc_ambiguous``, ``no_stereo_partner``,
+``all_invalid_disparity``, ``empty_overlap``, ``template_without_data``,
+``target_not_in_synthetic``, ...) and the start is tried again at the next image.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
+import weakref
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from rovertrack.calib.base import FloatArray
 from rovertrack.tracking.result import TrackResult
 
 if TYPE_CHECKING:
     from rovertrack.datasets import Capture
+    from rovertrack.handoff.handoff import HandoffParams
+    from rovertrack.handoff.stereo import StereoCloud
     from rovertrack.tracking.run import _Runner
     from rovertrack.tracking.tracker import TrackerLike
 
-__all__ = ["handoff_template", "start_body_tracker"]
+__all__ = ["START_REASON", "mast_cloud", "start_body_tracker"]
+
+#: Reason of a body tracker's start (first note of the result's reason).
+START_REASON = "handoff_image"
+
+# Mast clouds per run, keyed by (frame, camera) of the mast capture: one SGBM per handoff.
+_CLOUDS: weakref.WeakKeyDictionary[Any, dict[tuple[int, str], tuple[Any, str]]] = (
+    weakref.WeakKeyDictionary()
+)
 
 
-def handoff_template(
-    run: _Runner, cap: Capture, centre: FloatArray, half: int
-) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
-    """A template of the last verified mast view resampled into ``cap``'s camera.
-
-    Hazard pixel rays are cut with the plane through the 3D target facing the mast camera;
-    the points are looked up (bilinear) in the mast image. Mask: the ray meets the plane in
-    front of both cameras and lands on unsaturated pixels of the mast image.
-    """
-    import cv2
-
-    from rovertrack.geometry import apply, invert
+def _params(run: _Runner, cap: Capture) -> HandoffParams:
+    from rovertrack.handoff.handoff import scaled_params
 
     assert run.target is not None
-    tr, src = run.tr, run.target.capture
-    T_now_from_src = invert(cap.T_world_from_rover_est) @ src.T_world_from_rover_est
-    mast = tr.camera_model(src, "rover").transformed(T_now_from_src, frame="rover")
-    body = tr.camera_model(cap, "rover")
-    X = apply(invert(cap.T_world_from_rover_est), run.target.point_world)
-    c_mast, _ = mast.unproject([(mast.width - 1) / 2.0, (mast.height - 1) / 2.0])
-    normal = (np.asarray(c_mast) - X) / np.linalg.norm(np.asarray(c_mast) - X)
-    offs = np.arange(-half, half + 1, dtype=np.float64)
-    du, dv = np.meshgrid(offs, offs)
-    grid = np.stack([centre[0] + du, centre[1] + dv], axis=-1)
-    o, d = body.unproject(grid)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        lam = ((X - o) @ normal) / (d @ normal)
-        P = o + lam[..., None] * d
-        uv = mast.project(P.reshape(-1, 3)).reshape(*lam.shape, 2)
-    image = tr.image(src)
-    mx, my = uv[..., 0].astype(np.float32), uv[..., 1].astype(np.float32)
-    tpl = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    valid = (image < run.params.saturation).astype(np.float32)
-    vmap = cv2.remap(
-        valid, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0
-    )
-    with np.errstate(invalid="ignore"):
-        ok = np.isfinite(lam) & (lam > 0) & np.all(np.isfinite(uv), axis=-1)
-        ok &= vmap >= 1.0 - 1e-4
-    return np.asarray(tpl, dtype=np.float32), np.asarray(ok, dtype=np.bool_)
+    src = run.target.capture
+    p = scaled_params(run.tr.image_size(src)[0], run.tr.image_size(cap)[0])
+    return dataclasses.replace(p, saturation=run.params.saturation)
+
+
+def mast_cloud(run: _Runner, params: HandoffParams) -> tuple[StereoCloud | None, str]:
+    """The dense stereo cloud of the mast capture where the target was last verified.
+
+    Cached per run and capture. Returns ``(cloud, "")`` or ``(None or a failed cloud,
+    problem)``.
+    """
+    from rovertrack.geometry import apply, invert
+    from rovertrack.handoff.handoff import stereo_for_target
+
+    assert run.target is not None
+    src = run.target.capture
+    cache = _CLOUDS.setdefault(run, {})
+    key = (src.frame, src.camera)
+    if key not in cache:
+        X = apply(invert(src.T_world_from_rover_est), run.target.point_world)
+        cache[key] = stereo_for_target(run.tr, src, run.target.pixel, X, params)
+    cloud, problem = cache[key]
+    return cloud, problem
 
 
 def start_body_tracker(
@@ -80,18 +91,31 @@ def start_body_tracker(
     *,
     image: NDArray[Any] | None = None,
 ) -> tuple[TrackResult, bool]:
-    """Start a body-camera tracker; (the result, whether it started).
+    """Start a body-camera tracker by the image-based handoff; (the result, whether it started).
 
     ``image`` is ``cap``'s image when the caller has read it already.
     """
-    from rovertrack.tracking.ncc import ncc_search
+    from rovertrack.geometry import apply, invert
+    from rovertrack.handoff.core import image_handoff, move_points
+    from rovertrack.handoff.geometric import with_calibration
     from rovertrack.tracking.tracker import search_window
 
+    assert run.target is not None
     t0 = time.perf_counter()
     p = run.params
     pred = run.predict(cap)
     t_pred = 1e3 * (time.perf_counter() - t0)
-    half = search_window(pred, p)
+    hp = _params(run, cap)
+    wide = with_calibration(
+        pred,
+        run.tr.rig,
+        cap.camera,
+        run.target.point_world,
+        cap.T_world_from_rover_est,
+        sigma_rad=hp.extrinsic_sigma_rad,
+        sigma_m=hp.extrinsic_sigma_m,
+    )
+    half = search_window(wide, p)
     base: dict[str, Any] = {
         "frame": cap.frame,
         "camera": cap.camera,
@@ -106,35 +130,70 @@ def start_body_tracker(
         return res, False
     image = run.tr.image(cap) if image is None else image
     t = time.perf_counter()
-    tpl, tmask = handoff_template(run, cap, pred.pixel, p.ncc_template_half_px)
-    match = ncc_search(
+    cloud, problem = mast_cloud(run, hp)
+    t_stereo = 1e3 * (time.perf_counter() - t)
+    timings = {"predict": t_pred, "handoff_stereo": t_stereo}
+    src = run.target.capture
+    if cloud is None or not cloud.ok:
+        res = TrackResult.create(
+            status="fallback",
+            reason=f"{START_REASON}+{problem}",
+            pixel=np.asarray(pred.pixel),
+            timings_ms=timings,
+            **base,
+        )
+        return _finish(run, tracker, cap, pred, res, image, t0)
+    T_now_from_src = invert(cap.T_world_from_rover_est) @ src.T_world_from_rover_est
+    X_src = cloud.point_at(run.target.pixel)
+    if not np.all(np.isfinite(X_src)):
+        X_src = apply(invert(src.T_world_from_rover_est), run.target.point_world)
+    pts = move_points(T_now_from_src, cloud.points[cloud.valid])
+    ih = image_handoff(
+        pts,
+        cloud.intensities[cloud.valid],
+        run.tr.camera_model(cap, "rover"),
         image,
-        tpl,
+        apply(T_now_from_src, X_src),
         pred.pixel,
         half,
-        image_mask=image < p.saturation,
-        template_mask=tmask,
-        min_score=p.ncc_min_score,
-        ambiguity_margin=p.ncc_ambiguity_margin,
+        body_mask=np.asarray(image) < p.saturation,
+        params=hp.match,
     )
-    t_ncc = 1e3 * (time.perf_counter() - t)
-    if match.status == "ok":
-        status, reason, pixel = "tracked", "handoff_projection", np.asarray(match.pixel)
+    m = ih.match
+    timings.update({"handoff_render": ih.timings_ms["render"], "ncc": ih.timings_ms["match"]})
+    if m.ok:
+        status, pixel = "tracked", np.asarray(m.pixel)
+        reason = START_REASON if m.status == "ok" else f"{START_REASON}+ncc_only:{m.reason}"
     else:
-        status, reason = "fallback", f"handoff_projection+ncc_{match.reason}"
-        pixel = np.asarray(pred.pixel)
+        status, pixel = "fallback", np.asarray(pred.pixel)
+        reason = f"{START_REASON}+{m.reason}"
     res = TrackResult.create(
         status=status,  # type: ignore[arg-type]
         reason=reason,
         pixel=pixel,
-        ncc_pixel=match.pixel if match.status == "ok" else None,
-        ncc_score=match.score,
-        timings_ms={"predict": t_pred, "ncc": t_ncc},
+        warp=m.warp if m.status == "ok" else None,
+        ncc_pixel=m.ncc_pixel if m.ok else None,
+        ncc_score=m.ncc_score,
+        lk_zncc=m.lk_zncc,
+        template_half_px=float(hp.match.ncc_template_half_px),
+        timings_ms=timings,
         **base,
     )
+    return _finish(run, tracker, cap, pred, res, image, t0)
+
+
+def _finish(
+    run: _Runner,
+    tracker: TrackerLike,
+    cap: Capture,
+    pred: Any,
+    res: TrackResult,
+    image: NDArray[Any],
+    t0: float,
+) -> tuple[TrackResult, bool]:
     res = run.check(res, cap, pred, None, image)
-    # Only a verified start (NCC matched and the 3D check passed) starts the tracker: one
-    # started at the bare projection would report its error as "tracked" ever after.
+    # Only a verified start (the match succeeded and the 3D check passed) starts the tracker:
+    # one started at the bare prediction would report its error as "tracked" ever after.
     started = res.status == "tracked"
     if started:
         tracker.start(image, res.pixel)

@@ -30,10 +30,10 @@
    signal, which is what the benchmark measures) but their answers still move the 3D target,
    as on a rover.
 4. **Body cameras** (from the handoff stage on): the left camera of each body stereo pair gets a
-   tracker at its first verified start (:mod:`~rovertrack.tracking.handoff_start`: until the
-   real handoff of issue 6, the projection of the 3D target refined by NCC, reason
-   ``"handoff_projection"``); later images are predicted from the estimated rover motion and
-   checked with the body pair.
+   tracker at its first verified start (:mod:`~rovertrack.tracking.handoff_start`: the mast's
+   dense stereo at the last verified stop rendered into the body camera and matched there,
+   :mod:`rovertrack.handoff`, reason ``"handoff_image"``); later images are predicted from the
+   estimated rover motion and checked with the body pair.
 
 Only answers the tracker refined (status ``"tracked"``) that pass the 3D check move the 3D
 target. An unrefined answer (a ``"fallback"`` at the NCC pixel or at a projection) is checked

@@ -184,6 +184,13 @@ class _State:
     anchor: Anchor
     A: FloatArray  # linear part of the current warp
     lost: bool
+    # The coarse NCC's own anchor when it was re-cut alone, and the warp A at that moment.
+    ncc: Anchor | None = None
+    ncc_warp: FloatArray | None = None
+
+    def moved(self, A: FloatArray, *, lost: bool) -> _State:
+        """The same templates with another warp."""
+        return _State(self.anchor, A, lost, self.ncc, self.ncc_warp)
 
 
 class Tracker:
@@ -277,7 +284,7 @@ class Tracker:
         image is reported as ``"reacquired"``. Does nothing before the first update.
         """
         if self._saved is not None:
-            self._state = _State(self._saved.anchor, self._saved.A, lost=True)
+            self._state = self._saved.moved(self._saved.A, lost=True)
             self._saved = None
 
     def _out_of_scale(self, A: FloatArray, bound: float | None = None) -> bool:
@@ -423,7 +430,7 @@ class Tracker:
                 status=status, reason=reason, timings_ms=timings, **common, **kw
             )
 
-        lost_state = _State(state.anchor, A_pred, lost=True)
+        lost_state = state.moved(A_pred, lost=True)
         if not np.all(np.isfinite(prediction.pixel)):
             return done("lost", "not_visible", lost_state)
 
@@ -442,7 +449,10 @@ class Tracker:
 
         t = time.perf_counter()
         L = p.ncc_level
-        tpl, tmask = ncc_template(state.anchor, A_pred, p)
+        if state.ncc is not None and state.ncc_warp is not None:
+            tpl, tmask = ncc_template(state.ncc, A_pred @ np.linalg.inv(state.ncc_warp), p)
+        else:
+            tpl, tmask = ncc_template(state.anchor, A_pred, p)
         match = ncc_search(
             crop.lk_images[L],
             tpl,
@@ -469,7 +479,7 @@ class Tracker:
             return done(
                 "fallback",
                 lk_reason,
-                _State(state.anchor, A_pred, lost=False),
+                state.moved(A_pred, lost=False),
                 pixel=ncc_px,
                 warp=warp0,
                 ncc_pixel=ncc_px,
@@ -478,15 +488,30 @@ class Tracker:
 
         W[:, 2] += origin
         notes = ["reacquired"] if state.lost else []
-        anchor, A_new = state.anchor, W[:, :2].copy()
-        changed = zncc < p.reanchor_min_zncc or match.score < p.reanchor_min_ncc
-        if self._out_of_scale(A_new) or changed:
-            anchor, A_new = cut_anchor(img, m, W[:, 2].copy(), p), np.eye(2)
+        A_new = W[:, :2].copy()
+        if self._out_of_scale(A_new) or zncc < p.reanchor_min_zncc:
+            new = _State(cut_anchor(img, m, W[:, 2].copy(), p), np.eye(2), lost=False)
             notes.append("reanchored")
+        elif match.score < p.reanchor_min_ncc:
+            # Only the coarse search's template is re-cut (from this image's crop, normalised
+            # at the present scale): its drift cannot reach the answer, which Lucas-Kanade
+            # refines against its own templates.
+            ncc = Anchor(
+                pixel=W[:, 2].copy(),
+                origin=origin,
+                ncc_image=np.ascontiguousarray(crop.lk_images[L], dtype=np.float32),
+                ncc_valid=np.asarray(masks[L], dtype=np.float32),
+                lk=(),
+                lk_fine=(),
+            )
+            new = _State(state.anchor, A_new, False, ncc, A_new)
+            notes.append("ncc_reanchored")
+        else:
+            new = state.moved(A_new, lost=False)
         return done(
             "tracked",
             "+".join(notes),
-            _State(anchor, A_new, lost=False),
+            new,
             pixel=W[:, 2],
             warp=W,
             ncc_pixel=ncc_px,

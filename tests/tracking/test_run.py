@@ -79,11 +79,12 @@ def test_body_camera_is_started_at_the_handoff_and_tracked(
 ) -> None:
     body = [r for r in clear_results if r.camera == "hazcam_front_left"]
     assert len(body) == len([c for c in clear.captures if c.camera == "hazcam_front_left"])
-    assert body[0].reasons[0] == "handoff_projection" and body[0].status == "tracked"
+    assert body[0].reasons[0] == "handoff_image" and body[0].status == "tracked"
     for r in body:
         assert r.ok and r.status == "tracked", (r.frame, r.reason)
-        # The handoff is a projection refined by NCC until issue 6: a few pixels at most.
-        assert error_px(clear, r) < 2.0, (r.frame, error_px(clear, r))
+        # The handoff (mast dense stereo rendered into the hazcam, then matched) carries the
+        # mast's own error at the handoff stop: a pixel at most on this short approach.
+        assert error_px(clear, r) < 1.0, (r.frame, error_px(clear, r))
 
 
 def test_results_are_written_and_read_back(
@@ -239,7 +240,7 @@ def test_body_tracker_starts_only_at_a_verified_handoff(
     results = track_traverse(clear, params=PARAMS)
     body = [r for r in results if r.camera == "hazcam_front_left"]
     assert body and all(r.status != "tracked" for r in body)
-    assert all(r.reason.startswith("handoff_projection+ncc_") for r in body if r.ok)
+    assert all(r.reason.startswith("handoff_image+ncc_") for r in body if r.ok)
     assert fakes[0].starts == 1 and all(f.starts == 0 for f in fakes[1:])  # mast only
 
 

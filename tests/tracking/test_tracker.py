@@ -285,9 +285,10 @@ def test_expected_warp_carries_a_rotation_the_scale_alone_misses(
         with_warp.update(img, pred, frame=2, camera="cam", expected_warp=np.eye(3))
 
 
-def test_appearance_change_reanchors(base: NDArray[np.float32]) -> None:
-    # The same geometry, but the target's shading changes (a shadow edge moves across it):
-    # tracked, and the templates are re-cut because the match's NCC fell below the bound.
+def test_appearance_change_recuts_the_ncc_template(base: NDArray[np.float32]) -> None:
+    # The same geometry, but a shadow falls over the target's context (a moving sun): still
+    # tracked; the coarse NCC's template, whose score fell below the bound, is re-cut from this
+    # image, while Lucas-Kanade keeps its original templates (its match is unchanged).
     t = Tracker(TrackerParams())
     t.start(base, P0)
     img = frame(base, 1)
@@ -296,8 +297,15 @@ def test_appearance_change_reanchors(base: NDArray[np.float32]) -> None:
     r = t.update(img, prediction(1), frame=1, camera="cam")
     assert r.status == "tracked", r.reason
     assert float(np.hypot(*(r.pixel - TARGETS[1]))) < 0.3
-    assert "reanchored" in r.reasons
-    assert r.ncc_score < TrackerParams().reanchor_min_ncc or (
-        r.lk_zncc < TrackerParams().reanchor_min_zncc
-    )
-    assert np.allclose(t.anchor_pixel, r.pixel)
+    assert r.reasons == ("ncc_reanchored",)
+    assert r.ncc_score < TrackerParams().reanchor_min_ncc
+    assert np.allclose(t.anchor_pixel, P0)  # the LK templates are the original ones
+    # The next image under the same shadow matches the new NCC template well.
+    r2 = t.update(img, prediction(1), frame=2, camera="cam")
+    assert r2.status == "tracked" and r2.ncc_score > TrackerParams().reanchor_min_ncc
+    assert float(np.hypot(*(r2.pixel - TARGETS[1]))) < 0.3
+    # A change LK sees (its ZNCC below reanchor_min_zncc) re-cuts every template.
+    strict = Tracker(TrackerParams(reanchor_min_zncc=0.9999))
+    strict.start(base, P0)
+    r3 = strict.update(frame(base, 1), prediction(1), frame=1, camera="cam")
+    assert r3.reasons == ("reanchored",) and np.allclose(strict.anchor_pixel, r3.pixel)

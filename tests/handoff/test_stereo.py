@@ -1,0 +1,100 @@
+"""Dense stereo against the simulator's range maps (rovertrack/handoff/stereo.py)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from rovertrack.datasets import Traverse
+from rovertrack.errors import ShapeError
+from rovertrack.handoff.stereo import StereoParams, dense_stereo, plane_disparity, sgbm_disparity
+
+
+def _mast(tr: Traverse, stop: int) -> tuple:
+    left = next(c for c in tr.captures if c.stop == stop and c.camera == "mast_left")
+    right = tr.capture(left.frame, "mast_right")
+    return left, right
+
+
+def _texture(seed: int, shape: tuple[int, int]) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return cv2.GaussianBlur(rng.random(shape).astype(np.float32), (0, 0), 1.2)
+
+
+def test_sgbm_recovers_a_known_subpixel_disparity() -> None:
+    right = _texture(0, (96, 160))
+    d_true = 12.25
+    M = np.array([[1.0, 0.0, d_true], [0.0, 1.0, 0.0]])
+    left = cv2.warpAffine(right, M, (160, 96), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+    d = sgbm_disparity(left, right, min_disparity=0, num_disparities=32, block_size=5)
+    inner = d[8:-8, 40:-8]
+    assert np.isfinite(inner).mean() > 0.9
+    assert abs(float(np.nanmedian(inner)) - d_true) < 0.15  # px
+
+
+def test_dense_stereo_matches_the_simulated_range_map(small: Traverse, handoff_stop: int) -> None:
+    left, right = _mast(small, handoff_stop)
+    ml, mr = small.camera_model(left, "rover"), small.camera_model(right, "rover")
+    truth = small.depth(left)
+    assert truth is not None
+    sp = StereoParams(min_depth_m=0.8, max_depth_m=4.0, roi_half_px=None)
+    cloud = dense_stereo(small.image(left), small.image(right), ml, mr, params=sp)
+    assert cloud.ok and cloud.n_valid > 0.5 * truth.size
+    W, H = ml.image_size
+    o, _ = ml.unproject([(W - 1) / 2.0, (H - 1) / 2.0])
+    pts, px = cloud.points[cloud.valid], cloud.pixels_left[cloud.valid]
+    rng_m = np.linalg.norm(pts - np.asarray(o), axis=1)
+    gt = truth[np.rint(px[:, 1]).astype(int), np.rint(px[:, 0]).astype(int)]
+    ok = np.isfinite(gt)
+    rel = np.abs(rng_m[ok] - gt[ok]) / gt[ok]
+    assert np.median(rel) < 0.01 and np.mean(rel < 0.05) > 0.95, (
+        np.median(rel),
+        np.mean(rel < 0.05),
+    )
+
+
+def test_point_at_is_the_surface_under_the_pixel(small: Traverse, handoff_stop: int) -> None:
+    left, right = _mast(small, handoff_stop)
+    ml, mr = small.camera_model(left, "rover"), small.camera_model(right, "rover")
+    px = np.asarray(left.target_pixel_true)
+    sp = StereoParams(min_depth_m=0.8, max_depth_m=4.0, roi_half_px=48)
+    cloud = dense_stereo(small.image(left), small.image(right), ml, mr, centre=px, params=sp)
+    X = cloud.point_at(px, radius_px=4.0)
+    o, d = ml.unproject(px)
+    truth = small.depth(left)
+    assert truth is not None
+    r_true = float(truth[round(float(px[1])), round(float(px[0]))])
+    assert abs(float(np.linalg.norm(X - np.asarray(o))) - r_true) < 0.01 * r_true  # m
+    assert float(np.linalg.norm(np.cross(X - np.asarray(o), np.asarray(d)))) < 0.005  # on the ray
+
+
+def test_flat_images_give_all_invalid_disparity(small: Traverse, handoff_stop: int) -> None:
+    left, right = _mast(small, handoff_stop)
+    ml, mr = small.camera_model(left, "rover"), small.camera_model(right, "rover")
+    flat = np.full((ml.height, ml.width), 0.4, np.float32)
+    cloud = dense_stereo(flat, flat, ml, mr, centre=np.array([128.0, 128.0]))
+    assert (cloud.status, cloud.reason, cloud.n_valid) == ("failed", "all_invalid_disparity", 0)
+    assert np.isnan(cloud.point_at([128.0, 128.0])).all()
+
+
+def test_bad_inputs_are_named(small: Traverse, handoff_stop: int) -> None:
+    left, right = _mast(small, handoff_stop)
+    ml, mr = small.camera_model(left, "rover"), small.camera_model(right, "rover")
+    with pytest.raises(ShapeError, match=r"image_right: expected shape \(256, 256\)"):
+        dense_stereo(small.image(left), np.zeros((10, 10)), ml, mr)
+    with pytest.raises(ValueError, match="min_depth_m < max_depth_m"):
+        StereoParams(min_depth_m=2.0, max_depth_m=1.0)
+    with pytest.raises(ValueError, match="block_size: expected an odd integer"):
+        StereoParams(block_size=4)
+    with pytest.raises(ValueError, match="multiple of 16"):
+        sgbm_disparity(np.zeros((8, 8)), np.zeros((8, 8)), min_disparity=0, num_disparities=20)
+    with pytest.raises(ShapeError, match="of one shape"):
+        sgbm_disparity(np.zeros((8, 8)), np.zeros((8, 9)), min_disparity=0, num_disparities=16)
+
+
+def test_plane_disparity_without_data_is_nan() -> None:
+    d = np.full((20, 20), np.nan)
+    assert np.isnan(plane_disparity(d, (10.0, 10.0)))
+    d[9:12, 9:12] = 5.0  # too few samples
+    assert np.isnan(plane_disparity(d, (10.0, 10.0)))
