@@ -85,11 +85,12 @@ class HandoffParams:
         Half size of the window around the registration's projection (``"combined"``).
     registration_voxel_m : float
     registration_method : str
-        :func:`rovertrack.registration.register`'s method. ICP from the logged extrinsic
-        (``"point_to_plane"``): the prior is good to a degree; ``"auto"`` may fall back to a
-        global FPFH + RANSAC alignment that, on seed 10 of the benchmark, returned a 127 deg
-        rotation with status ok. A correction whose projection of the target leaves the
-        prior's search window is rejected (``"registration_outside_prior"``) either way.
+        :func:`rovertrack.registration.register`'s method, from the logged extrinsic (the
+        prior is good to a degree, so no global search): ``"colored"`` ICP, whose
+        intensities pin the nearly flat ground patches that geometry alone lets slide (on the
+        benchmark's handoff clouds: 0.58 px median against 0.97 px for
+        ``"point_to_plane"``). A correction whose projection of the target leaves the prior's
+        search window is rejected (``"registration_outside_prior"``).
     saturation : float
         Body pixels at or above it are ignored by the match.
     """
@@ -104,7 +105,7 @@ class HandoffParams:
     extrinsic_sigma_m: float = EXTRINSIC_SIGMA_M
     combined_search_half_px: float = 16.0
     registration_voxel_m: float = 0.01
-    registration_method: str = "point_to_plane"
+    registration_method: str = "colored"
     saturation: float = 0.999
 
 
