@@ -60,3 +60,19 @@ def test_bad_input() -> None:
         local_normalize(np.zeros((8, 8)), sigma_px=0.0)
     with pytest.raises(ShapeError, match=r"valid: expected shape \(8, 8\)"):
         local_normalize(np.zeros((8, 8)), valid=np.ones((4, 4), dtype=bool))
+
+
+@pytest.mark.parametrize("sigma", [2.0, 5.0, 8.0, 16.0, 30.0])
+def test_wide_blurs_on_a_shrunk_image_match_the_exact_gaussian(sigma: float) -> None:
+    import cv2
+
+    from rovertrack.tracking.photometric import _blur
+
+    rng = np.random.default_rng(4)
+    img = cv2.GaussianBlur(rng.random((317, 301)).astype(np.float32), (0, 0), 1.0)
+    n = 2 * max(1, round(3 * sigma)) + 1
+    exact = cv2.GaussianBlur(img, (n, n), sigma, borderType=cv2.BORDER_REFLECT)
+    m = round(3 * sigma)  # away from the borders, which both reflect differently
+    err = np.abs(_blur(img, sigma) - exact)[m:-m, m:-m].max()
+    # next to the texture the normalisation keeps (the image's own contrast)
+    assert err < 0.01 * float(img.std())
