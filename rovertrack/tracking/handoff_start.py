@@ -15,8 +15,9 @@ matches its image (:func:`rovertrack.handoff.core.image_handoff`, the paper's se
    uncertainty (:func:`rovertrack.handoff.geometric.with_calibration`).
 
 Reasons: ``"handoff_image"`` for a refined match, ``"handoff_image+ncc_only:<why>"`` when
-only NCC matched (the NCC pixel, still a start when it passes the 3D check). Only a start
-whose match succeeded and whose 3D check passed (status ``"tracked"``) starts the tracker: a
+only NCC matched (the NCC pixel, reported as ``"fallback"``, like the tracker's own unrefined
+answers). Only a start whose refined match succeeded and whose 3D check passed (status
+``"tracked"``) starts the tracker: a
 tracker started at an unverified pixel would report that pixel's error as "tracked" in every
 later image. Otherwise the prediction is reported as ``"fallback"`` with reason
 ``"handoff_image+<why>"`` (``ncc_below_threshold``, ``ncc_ambiguous``, ``no_stereo_partner``,
@@ -161,9 +162,13 @@ def start_body_tracker(
     )
     m = ih.match
     timings.update({"handoff_render": ih.timings_ms["render"], "ncc": ih.timings_ms["match"]})
-    if m.ok:
-        status, pixel = "tracked", np.asarray(m.pixel)
-        reason = START_REASON if m.status == "ok" else f"{START_REASON}+ncc_only:{m.reason}"
+    if m.status == "ok":
+        status, pixel, reason = "tracked", np.asarray(m.pixel), START_REASON
+    elif m.ok:
+        # NCC only (its refinement failed): an unrefined answer, as the tracker's own
+        # fallbacks; it neither starts the tracker nor moves the 3D target.
+        status, pixel = "fallback", np.asarray(m.pixel)
+        reason = f"{START_REASON}+ncc_only:{m.reason}"
     else:
         status, pixel = "fallback", np.asarray(pred.pixel)
         reason = f"{START_REASON}+{m.reason}"

@@ -133,6 +133,16 @@ class AffineTemplate:
     usable: tuple[bool, ...]
     _levels: tuple[_Level, ...] = field(repr=False)
 
+    def finest(self) -> AffineTemplate:
+        """The same template with its level 0 only (nothing is recomputed)."""
+        return AffineTemplate(
+            levels=1,
+            half_sizes=self.half_sizes[:1],
+            centre=self.centre,
+            usable=self.usable[:1],
+            _levels=self._levels[:1],
+        )
+
     def patch(self, level: int = 0) -> NDArray[np.float32]:
         """The template at ``level``, ``(2 h + 1, 2 h + 1)`` float32 (NaN where invalid)."""
         lv = self._levels[level]

@@ -9,7 +9,7 @@ origin is a multiple of ``2**(levels - 1)`` so its pyramid grid is the whole ima
 pyramid of the locally normalised crop (:func:`~rovertrack.tracking.photometric.local_normalize`):
 the albedo's texture, not the shading that a moving sun shifts across the rock (on the
 benchmark's moving-sun traverse the raw NCC peak walked 6-60 px off the target within a few
-stops; :attr:`Crop.images` keep the raw intensities).
+stops; :attr:`Crop.raw` keeps the raw level-0 intensities).
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ class Crop:
     """The pyramid of a crop of an image; pixel ``p`` of the image is ``p - origin`` here."""
 
     origin: FloatArray  # (u, v) of the crop's top-left pixel, multiples of 2**(levels - 1)
-    images: list[NDArray[np.float32]]  # raw intensities
+    raw: NDArray[np.float32]  # the level-0 crop's raw intensities
     masks: list[NDArray[np.bool_]]
     lk_images: list[NDArray[np.float32]]  # what NCC and LK match (locally normalised)
 
@@ -90,20 +90,20 @@ def cut_crop(
     valid = valid_mask(part, saturated=params.saturation)
     if mask is not None:
         valid &= mask[r0:r1, c0:c1]
-    pyr, masks = build_pyramid(part, n, mask=None if valid.all() else valid)
-    lk_pyr = pyr
+    matched = part
+    every = bool(valid.all())
     if params.normalize_sigma_px > 0:
         from rovertrack.tracking.photometric import local_normalize
 
-        flat = local_normalize(
+        matched = local_normalize(
             part,
             sigma_px=params.normalize_sigma_px * float(scale),
-            valid=valid,
+            valid=None if every else valid,
             floor=params.normalize_floor,
         )
-        lk_pyr, _ = build_pyramid(flat, n, mask=None if valid.all() else valid)
+    pyr, masks = build_pyramid(matched, n, mask=None if every else valid)
     origin = np.array([c0, r0], dtype=np.float64)
-    return Crop(origin, list(pyr), list(masks), list(lk_pyr))
+    return Crop(origin, part, list(masks), list(pyr))
 
 
 def cut_anchor(
@@ -127,11 +127,8 @@ def cut_anchor(
     lk = tuple(
         make_template(crop.lk_images[0], local, h, levels=k, mask=crop.masks[0]) for h in sizes
     )
-    fine: tuple[AffineTemplate, ...] = ()
-    if k > 1:
-        fine = tuple(
-            make_template(crop.lk_images[0], local, h, levels=1, mask=crop.masks[0]) for h in sizes
-        )
+    # Level 0 of each template alone (the retry when a coarse level lacks valid pixels).
+    fine = tuple(t.finest() for t in lk) if k > 1 else ()
     return Anchor(
         pixel=pixel.copy(),
         origin=crop.origin,

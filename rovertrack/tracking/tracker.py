@@ -314,12 +314,15 @@ class Tracker:
             "step_limit_px": p.lk_step_limit_px,
             "affine": p.lk_affine,
         }
+        # A crop with every pixel valid needs no per-sample mask lookups.
+        used = None if all(bool(m.all()) for m in masks) else masks
         for i, template in enumerate(anchor.lk):
-            res = track_affine(template, pyr, warp0, masks=masks, **options)
+            res = track_affine(template, pyr, warp0, masks=used, **options)
             if res.status == "outside_image" and anchor.lk_fine:
                 # Masks lose pixels at every coarser level (erosion): a template that keeps
                 # half its pixels at level 0 may have too few at level 1. Retry at level 0.
-                res = track_affine(anchor.lk_fine[i], pyr[:1], warp0, masks=masks[:1], **options)
+                top = None if used is None else used[:1]
+                res = track_affine(anchor.lk_fine[i], pyr[:1], warp0, masks=top, **options)
             W = np.asarray(res.warp, dtype=np.float64)
             if res.status != "ok":
                 reasons.append(_LK_REASONS.get(res.status, f"lk_{res.status}"))

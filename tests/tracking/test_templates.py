@@ -20,14 +20,14 @@ def test_crop_lies_on_the_image_pyramid_grid() -> None:
     p = TrackerParams(normalize_sigma_px=0.0)
     img = image()
     crop = cut_crop(img, None, np.array([97.3, 101.8]), (30.0, 20.0), p)
-    assert crop is not None and len(crop.images) == pyramid_levels(p) == 3
+    assert crop is not None and len(crop.lk_images) == pyramid_levels(p) == 3
     step = 2 ** (pyramid_levels(p) - 1)
     assert np.all(crop.origin % step == 0)
     c0, r0 = (int(x) for x in crop.origin)
-    h, w = crop.images[0].shape
-    assert np.array_equal(crop.images[0], img[r0 : r0 + h, c0 : c0 + w])
-    # Raw intensities for NCC unless normalised; LK matches the same pixels when not.
-    assert crop.lk_images[0] is crop.images[0]
+    h, w = crop.raw.shape
+    assert np.array_equal(crop.raw, img[r0 : r0 + h, c0 : c0 + w])
+    # Without normalisation NCC and LK match the raw pixels.
+    assert np.array_equal(crop.lk_images[0], crop.raw)
     assert cut_crop(img, None, np.array([500.0, 500.0]), (10.0, 10.0), p) is None
 
 
@@ -37,9 +37,9 @@ def test_normalised_crop_feeds_ncc_and_lucas_kanade() -> None:
     crop = cut_crop(img, None, np.array([100.0, 100.0]), (40.0, 40.0), p)
     assert crop is not None
     c0, r0 = (int(x) for x in crop.origin)
-    h, w = crop.images[0].shape
+    h, w = crop.raw.shape
     part = img[r0 : r0 + h, c0 : c0 + w]
-    assert np.array_equal(crop.images[0], part)
+    assert np.array_equal(crop.raw, part)
     expected = local_normalize(part, sigma_px=4.0, floor=p.normalize_floor)
     assert np.allclose(crop.lk_images[0], expected, atol=1e-6)
 
