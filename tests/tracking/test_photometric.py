@@ -69,7 +69,8 @@ def test_wide_blurs_on_a_shrunk_image_match_the_exact_gaussian(sigma: float) -> 
     from rovertrack.tracking.photometric import _blur
 
     rng = np.random.default_rng(4)
-    img = cv2.GaussianBlur(rng.random((317, 301)).astype(np.float32), (0, 0), 1.0)
+    noise = rng.random((317, 301)).astype(np.float32)
+    img = np.asarray(cv2.GaussianBlur(noise, (0, 0), 1.0), dtype=np.float32)
     n = 2 * max(1, round(3 * sigma)) + 1
     exact = cv2.GaussianBlur(img, (n, n), sigma, borderType=cv2.BORDER_REFLECT)
     m = round(3 * sigma)  # away from the borders, which both reflect differently
