@@ -27,21 +27,38 @@ runner's (:func:`rovertrack.tracking.run.track_traverse`), which undoes a reject
 Template policy
 ---------------
 The templates are never replaced from frame to frame: the warp of the original template is
-updated, which is what keeps the tracker from drifting. ``expected_scale`` (the predicted ratio
-of the target's apparent size now to its size in the previous image, e.g. the inverse ratio of
-the ranges) multiplies the warp's linear part before the search, so a predicted approach does
-not cost the step limit. **Re-anchor rule**: after a tracked image, when a singular value of the
-warp's linear part leaves ``[1 / reanchor_scale, reanchor_scale]`` (the target is then seen at
-more than ``reanchor_scale`` times, or less than its inverse, the size of the templates, and
-the next step's scale change on top of it would exceed what the step limit lets Lucas-Kanade
-absorb), new templates are cut from the current image at the tracked pixel, the warp restarts
-at identity and the result's reason carries ``"reanchored"``. After a fallback (NCC pixel only)
-the templates are never re-cut: the warp keeps following the predicted scale and the next
-images are matched against the same templates. Re-anchoring at the less accurate NCC pixel
-would carry its error into every later image, reported as "tracked" (on the benchmark's seed 5
-such a re-anchor made a 10 px fallback error into 90 px of "tracked" answers). Each re-anchor
-at a tracked pixel can add the error of one image (a few hundredths of a pixel frame to frame
-on the simulated approaches, but systematic: see docs/benchmarks.md), never a per-frame drift.
+updated, which is what keeps the tracker from drifting. The predicted change of the target's
+image since the previous image multiplies the warp's linear part before the search, so a
+predicted approach does not cost the step limit: ``expected_warp`` (the runner's
+:func:`~rovertrack.tracking.warp_prediction.predict_warp`: scale, the roll of a pointed camera
+about the line of sight, 5-17 deg between the last stops of the simulated approaches, and
+foreshortening) or else ``expected_scale`` (the ratio of the ranges).
+
+**Re-anchor rules**, applied after a tracked image only:
+
+1. *scale*: when a singular value of the warp's linear part leaves
+   ``[1 / reanchor_scale, reanchor_scale]`` (the target is then seen at more than
+   ``reanchor_scale`` times, or less than its inverse, the size of the templates, and the next
+   step's change on top of it would exceed what the step limit lets Lucas-Kanade absorb), or
+2. *appearance*: when the refined match's zero-mean NCC is below ``reanchor_min_zncc`` (the
+   target no longer looks like its templates: a moving sun moves the shadows),
+
+new templates are cut from the current image at the tracked pixel, the warp restarts at
+identity and the result's reason carries ``"reanchored"``. 3. When only the coarse NCC's peak
+falls below ``reanchor_min_ncc`` (its large template takes in the context, where the shadows
+move first), only that template is re-cut, from the current image (``"ncc_reanchored"``): its
+error cannot reach the answer, which Lucas-Kanade refines against its own templates.
+
+After a fallback (NCC pixel only) the templates are never re-cut: the warp keeps following the
+prediction and the next images are matched against the same templates. Re-anchoring at the
+less accurate NCC pixel would carry its error into every later image, reported as "tracked"
+(on the benchmark's seed 5 such a re-anchor made a 10 px fallback error into 90 px of
+"tracked" answers). Each re-anchor at a tracked pixel keeps the error of that image: on the
+simulated approaches, matching a template cut at the true pixel into the next image (with the
+true warp) ends a systematic ~0.1 px/m upwards (the rock's relief within the template, whose
+parallax no affine warp follows; it grows with the template's size: 0.0 / 0.07 / 0.12 /
+0.18 / 0.35 px m for half sizes 4 / 6 / 8 / 10 / 14), so ~10 re-anchors over a 10 m approach
+leave the last images 1-5 px off: see docs/benchmarks.md.
 
 Template sizes
 --------------
@@ -56,9 +73,10 @@ level) is retried at level 0 alone from the NCC answer.
 
 Speed
 -----
-Only a crop of each image around the search window (plus the templates' reach) is filtered
-into a pyramid, never the whole image: an update on a 1024x1024 image with three templates
-takes about 3 ms on one core (pyramid 0.2, NCC 0.4, Lucas-Kanade 2.2 ms), the 3D check aside.
+Only a crop of each image around the search window (plus the templates' reach) is normalised
+and filtered into a pyramid, never the whole image: an update on a 1024x1024 image with three
+templates takes about 4 ms on one core (normalisation and pyramid 0.8, NCC 0.5, Lucas-Kanade
+2.2 ms, re-anchors ~1.5 ms when they happen), the 3D check aside.
 """
 
 from __future__ import annotations
