@@ -72,10 +72,16 @@ class TrackerParams:
     reanchor_scale : float, (1, 10]
         New templates are cut from the current image when a singular value of the warp's
         linear part leaves ``[1 / reanchor_scale, reanchor_scale]``.
-    reanchor_min_ncc, reanchor_min_zncc : float, [-1, 1]
-        ... or when a tracked image's coarse NCC peak, or its refined zero-mean NCC, falls
-        below these: the target's appearance has changed since the anchor (a moving sun
-        moves the shadows); the next change on top of it would lose the match.
+    reanchor_zncc_drop : float, [0, 2]
+        ... or when a tracked image's refined zero-mean NCC has dropped by more than this
+        below that of the first image matched against the same templates (the target's
+        appearance has changed since the anchor: a moving sun moves the shadows; the next
+        change on top of it would lose the match), ...
+    reanchor_min_zncc : float, [-1, 1]
+        ... or is below this.
+    reanchor_min_ncc : float, [-1, 1]
+        When the coarse NCC's peak falls below this, that template alone is re-cut from the
+        current image (its context changes first).
     saturation : float, (0, 1]
         Pixels at or above this (images in [0, 1]) carry no information: NCC and LK ignore
         them.
@@ -121,7 +127,8 @@ class TrackerParams:
     normalize_sigma_px: float = 8.0
     normalize_floor: float = 0.01
     reanchor_min_ncc: float = 0.85
-    reanchor_min_zncc: float = 0.97
+    reanchor_min_zncc: float = 0.85
+    reanchor_zncc_drop: float = 0.03
 
     def __post_init__(self) -> None:
         hints = get_type_hints(type(self))
@@ -228,6 +235,7 @@ _RANGES: dict[str, tuple[Any, str]] = {
     "normalize_floor": _between(0, 1, open_lo=True),
     "reanchor_min_ncc": _between(-1, 1),
     "reanchor_min_zncc": _between(-1, 1),
+    "reanchor_zncc_drop": _between(0, 2),
 }
 
 

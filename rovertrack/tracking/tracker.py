@@ -40,8 +40,13 @@ foreshortening) or else ``expected_scale`` (the ratio of the ranges).
    ``[1 / reanchor_scale, reanchor_scale]`` (the target is then seen at more than
    ``reanchor_scale`` times, or less than its inverse, the size of the templates, and the next
    step's change on top of it would exceed what the step limit lets Lucas-Kanade absorb), or
-2. *appearance*: when the refined match's zero-mean NCC is below ``reanchor_min_zncc`` (the
-   target no longer looks like its templates: a moving sun moves the shadows),
+2. *appearance*: when the refined match's zero-mean NCC has dropped by more than
+   ``reanchor_zncc_drop`` below that of the first image matched against these templates, or is
+   below ``reanchor_min_zncc`` (the target no longer looks like its templates: a moving sun
+   moves the shadows). The drop is relative because a distant, low-contrast target matches
+   its own templates at a ZNCC of only ~0.87-0.93 (image noise): an absolute bound near 1
+   re-cut them at every image there, and each re-cut keeps that image's error (seed 10 of the
+   benchmark walked 5 px off by the end that way, reported as tracked),
 
 new templates are cut from the current image at the tracked pixel, the warp restarts at
 identity and the result's reason carries ``"reanchored"``. 3. When only the coarse NCC's peak
@@ -205,10 +210,13 @@ class _State:
     # The coarse NCC's own anchor when it was re-cut alone, and the warp A at that moment.
     ncc: Anchor | None = None
     ncc_warp: FloatArray | None = None
+    # The refined ZNCC of the first tracked image since the templates were cut (NaN before).
+    zncc_ref: float = math.nan
 
-    def moved(self, A: FloatArray, *, lost: bool) -> _State:
+    def moved(self, A: FloatArray, *, lost: bool, zncc_ref: float | None = None) -> _State:
         """The same templates with another warp."""
-        return _State(self.anchor, A, lost, self.ncc, self.ncc_warp)
+        ref = self.zncc_ref if zncc_ref is None else zncc_ref
+        return _State(self.anchor, A, lost, self.ncc, self.ncc_warp, ref)
 
 
 class Tracker:
@@ -510,7 +518,9 @@ class Tracker:
         W[:, 2] += origin
         notes = ["reacquired"] if state.lost else []
         A_new = W[:, :2].copy()
-        if self._out_of_scale(A_new) or zncc < p.reanchor_min_zncc:
+        ref = zncc if math.isnan(state.zncc_ref) else state.zncc_ref
+        faded = zncc < ref - p.reanchor_zncc_drop or zncc < p.reanchor_min_zncc
+        if self._out_of_scale(A_new) or faded:
             new = _State(cut_anchor(img, m, W[:, 2].copy(), p), np.eye(2), lost=False)
             notes.append("reanchored")
         elif match.score < p.reanchor_min_ncc:
@@ -525,10 +535,10 @@ class Tracker:
                 lk=(),
                 lk_fine=(),
             )
-            new = _State(state.anchor, A_new, False, ncc, A_new)
+            new = _State(state.anchor, A_new, False, ncc, A_new, ref)
             notes.append("ncc_reanchored")
         else:
-            new = state.moved(A_new, lost=False)
+            new = state.moved(A_new, lost=False, zncc_ref=ref)
         return done(
             "tracked",
             "+".join(notes),

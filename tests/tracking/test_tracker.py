@@ -309,3 +309,31 @@ def test_appearance_change_recuts_the_ncc_template(base: NDArray[np.float32]) ->
     strict.start(base, P0)
     r3 = strict.update(frame(base, 1), prediction(1), frame=1, camera="cam")
     assert r3.reasons == ("reanchored",) and np.allclose(strict.anchor_pixel, r3.pixel)
+
+
+def test_a_noisy_target_is_not_recut_at_every_image_but_a_change_is(
+    base: NDArray[np.float32],
+) -> None:
+    # A distant, low-contrast target matches its templates at a modest ZNCC in every image
+    # (noise): that alone must not re-cut the templates (each re-cut keeps that image's
+    # error), while a drop below the first match's ZNCC (the appearance changed) must.
+    rng = np.random.default_rng(11)
+    p = TrackerParams(normalize_sigma_px=0.0)
+    t = Tracker(p)
+    t.start(base, P0)
+    scores = []
+    for _ in range(3):
+        noisy = frame(base, 1) + rng.normal(0.0, 0.06, (SIZE, SIZE)).astype(np.float32)
+        r = t.update(noisy, prediction(1), frame=1, camera="cam")
+        assert r.status == "tracked", r.reason
+        assert "reanchored" not in r.reasons
+        scores.append(r.lk_zncc)
+    assert max(scores) < 0.97 and min(scores) > p.reanchor_min_zncc  # noise-limited matches
+    assert np.allclose(t.anchor_pixel, P0)
+    changed = frame(base, 1) + rng.normal(0.0, 0.06, (SIZE, SIZE)).astype(np.float32)
+    u, v = (round(x) for x in TARGETS[1])
+    changed[v - 10 : v - 3, u - 10 : u + 10] *= 0.6  # a shadow edge inside the templates
+    r = t.update(changed, prediction(1), frame=2, camera="cam")
+    assert r.status == "tracked", r.reason
+    assert r.lk_zncc < scores[0] - p.reanchor_zncc_drop
+    assert "reanchored" in r.reasons
