@@ -7,6 +7,8 @@ from pathlib import Path
 
 import click
 
+from rovertrack.cli._options import tracker_options
+
 __all__ = ["default_cache_dir", "report", "run", "video"]
 
 EXIT_INTERRUPTED = 130  # the shell's code for SIGINT
@@ -35,21 +37,7 @@ def default_cache_dir() -> Path:
     type=click.Path(file_okay=False, path_type=Path),
     help="Output folder: one subfolder per traverse, summary.csv, summary.json.",
 )
-@click.option("--method", default="rovertrack", show_default=True, help="Tracker to run.")
-@click.option(
-    "--params",
-    "params_file",
-    type=click.Path(dir_okay=False, exists=True, path_type=Path),
-    help="YAML or JSON file of tracker parameters.",
-)
-@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Change a parameter.")
-@click.option(
-    "--joint-sigma-rad",
-    type=click.FloatRange(min=0.0),
-    default=0.012,
-    show_default=True,
-    help="Pointing accuracy of the mast head per joint.",
-)
+@tracker_options
 @click.option("--resume", is_flag=True, help="Keep the work an earlier run finished.")
 @click.option("-j", "--jobs", type=click.IntRange(min=1), default=1, show_default=True)
 @click.option(

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import click
 
+from rovertrack.cli._options import tracker_options
+
 __all__ = ["track"]
 
 EXIT_NOT_DESIGNATED = 1
@@ -22,27 +24,7 @@ EXIT_NOT_DESIGNATED = 1
     type=click.Path(file_okay=False, path_type=Path),
     help="Folder for results.csv, params.json and provenance.json.",
 )
-@click.option("--method", default="rovertrack", show_default=True, help="Tracker to run.")
-@click.option(
-    "--params",
-    "params_file",
-    type=click.Path(dir_okay=False, exists=True, path_type=Path),
-    help="YAML or JSON file of tracker parameters (e.g. an earlier run's params.json).",
-)
-@click.option(
-    "--set",
-    "overrides",
-    multiple=True,
-    metavar="KEY=VALUE",
-    help="Change one parameter, e.g. --set ncc_min_score=0.7 (repeatable).",
-)
-@click.option(
-    "--joint-sigma-rad",
-    type=click.FloatRange(min=0.0),
-    default=0.012,
-    show_default=True,
-    help="Pointing accuracy of the mast head per joint (prediction and 3D check).",
-)
+@tracker_options
 @click.option("--list-methods", is_flag=True, help="Print the available methods and exit.")
 @click.option("-q", "--quiet", is_flag=True, help="Print only the output path.")
 def track(

@@ -27,8 +27,8 @@ from typing import Any
 from rovertrack.errors import DatasetError, RovertrackError
 from rovertrack.fileio import atomic_write_text
 from rovertrack.pipeline.progress import ProgressLine
-from rovertrack.pipeline.provenance import provenance
 from rovertrack.pipeline.traverse_run import TraverseOutcome, run_traverse
+from rovertrack.provenance import provenance
 from rovertrack.tracking.params import TrackerParams
 
 __all__ = [

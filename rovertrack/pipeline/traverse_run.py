@@ -38,8 +38,8 @@ from rovertrack.pipeline.frames import (
     frame_row,
     read_frames,
 )
-from rovertrack.pipeline.provenance import provenance
 from rovertrack.pipeline.state import RunState, clean_temporaries, sha256_text
+from rovertrack.provenance import provenance
 from rovertrack.tracking.params import TrackerParams
 
 __all__ = ["METRICS_NAME", "Progress", "TraverseOutcome", "Work", "run_traverse"]

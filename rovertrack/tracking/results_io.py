@@ -12,7 +12,6 @@ import io
 import json
 import math
 import os
-import subprocess
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -21,6 +20,7 @@ from typing import Any
 from rovertrack import __version__
 from rovertrack.errors import DatasetError
 from rovertrack.fileio import atomic_write_text
+from rovertrack.provenance import git_revision
 from rovertrack.tracking.params import TrackerParams
 from rovertrack.tracking.result import RESULT_COLUMNS, TrackResult
 
@@ -29,23 +29,6 @@ __all__ = ["PARAMS_NAME", "PROVENANCE_NAME", "RESULTS_NAME", "read_results", "wr
 RESULTS_NAME = "results.csv"
 PARAMS_NAME = "params.json"
 PROVENANCE_NAME = "provenance.json"
-
-
-def _git_revision() -> str | None:
-    here = Path(__file__).resolve().parent
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=here,
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    rev = out.stdout.strip()
-    return rev if out.returncode == 0 and rev else None
 
 
 def _cell(x: Any) -> str:
@@ -87,7 +70,7 @@ def write_results(
     prov = {
         "generator": "rovertrack track",
         "version": __version__,
-        "git_revision": _git_revision(),
+        "git_revision": git_revision(),
         "command": sys.argv,
         "methods": sorted({r.method for r in results}),
         **dict(provenance or {}),

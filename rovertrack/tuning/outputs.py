@@ -12,7 +12,6 @@ import datetime
 import io
 import math
 import os
-import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -53,17 +52,11 @@ EVALUATION_COLUMNS = (
 
 def provenance(command: Sequence[str] | None = None) -> dict[str, Any]:
     """Version, git revision, time (UTC) and command line of this run."""
-    here = Path(__file__).resolve().parent
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5
-        )
-        rev = out.stdout.strip() if out.returncode == 0 else None
-    except (OSError, subprocess.SubprocessError):
-        rev = None
+    from rovertrack.provenance import git_revision
+
     return {
         "rovertrack_version": __version__,
-        "git_revision": rev or None,
+        "git_revision": git_revision(),
         "generated_utc": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M:%S"),
         "command": " ".join(sys.argv if command is None else command),
     }

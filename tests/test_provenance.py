@@ -1,11 +1,11 @@
-"""Tests of rovertrack.pipeline.provenance."""
+"""Tests of rovertrack.provenance."""
 
 from __future__ import annotations
 
 import sys
 
 from rovertrack import __version__
-from rovertrack.pipeline.provenance import git_revision, provenance
+from rovertrack.provenance import git_revision, provenance
 
 
 def test_provenance_names_version_revision_and_command() -> None:
