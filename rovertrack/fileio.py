@@ -20,7 +20,13 @@ from numpy.typing import NDArray
 
 from rovertrack.errors import DatasetError, ShapeError
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "read_csv_columns", "write_csv_columns"]
+__all__ = [
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "read_csv_columns",
+    "read_text",
+    "write_csv_columns",
+]
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
@@ -55,6 +61,26 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
+def read_text(path: str | os.PathLike[str], *, default_name: str | None = None) -> tuple[Path, str]:
+    """The text of a UTF-8 file (a byte-order mark is dropped), and the path it was read from.
+
+    With ``default_name``, a folder stands for the file of that name in it.
+
+    Raises
+    ------
+    DatasetError
+        Naming the file: missing, unreadable or not UTF-8.
+    """
+    p = Path(path)
+    if default_name is not None and p.is_dir():
+        p = p / default_name
+    try:
+        return p, p.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as err:
+        msg = f"{p}: cannot read: {err}"
+        raise DatasetError(msg) from err
+
+
 def read_csv_columns(path: str | os.PathLike[str], columns: Sequence[str]) -> NDArray[np.float64]:
     """Read the named numeric columns of a CSV file with a header row.
 
@@ -69,12 +95,7 @@ def read_csv_columns(path: str | os.PathLike[str], columns: Sequence[str]) -> ND
     DatasetError
         Naming the file, and the line and column of a non-numeric cell, or the missing columns.
     """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as err:
-        msg = f"{p}: cannot read: {err}"
-        raise DatasetError(msg) from err
+    p, text = read_text(path)
     reader = csv.reader(io.StringIO(text))
     header = next(reader, None)
     if header is None:

@@ -21,12 +21,12 @@ import io
 import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from rovertrack.errors import DatasetError
+from rovertrack.fileio import read_text
 from rovertrack.tracking.result import RESULT_COLUMNS, TrackResult
 
 __all__ = [
@@ -179,14 +179,7 @@ def read_frames(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     DatasetError
         Naming the file and line: unreadable or empty file, missing columns, a bad cell.
     """
-    p = Path(path)
-    if p.is_dir():
-        p = p / FRAMES_NAME
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        msg = f"{p}: cannot read: {err}"
-        raise DatasetError(msg) from err
+    p, text = read_text(path, default_name=FRAMES_NAME)
     reader = csv.DictReader(io.StringIO(text))
     if reader.fieldnames is None:
         msg = f"{p}: empty file, expected a header with columns {','.join(FRAME_COLUMNS)}"

@@ -19,7 +19,7 @@ from typing import Any
 
 from rovertrack import __version__
 from rovertrack.errors import DatasetError
-from rovertrack.fileio import atomic_write_text
+from rovertrack.fileio import atomic_write_text, read_text
 from rovertrack.provenance import git_revision
 from rovertrack.tracking.params import TrackerParams
 from rovertrack.tracking.result import RESULT_COLUMNS, TrackResult
@@ -87,14 +87,7 @@ def read_results(path: str | os.PathLike[str]) -> list[TrackResult]:
     DatasetError
         Naming the file and line: unreadable file, missing columns, a bad cell.
     """
-    p = Path(path)
-    if p.is_dir():
-        p = p / RESULTS_NAME
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        msg = f"{p}: cannot read: {err}"
-        raise DatasetError(msg) from err
+    p, text = read_text(path, default_name=RESULTS_NAME)
     reader = csv.DictReader(io.StringIO(text))
     out: list[TrackResult] = []
     for lineno, row in enumerate(reader, start=2):

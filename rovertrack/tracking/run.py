@@ -140,8 +140,8 @@ def _partner(tr: Traverse, camera: str) -> str | None:
     return None
 
 
-def _camera_centre_world(tr: Traverse, cap: Capture) -> FloatArray:
-    model = tr.camera_model(cap, "world")
+def _centre(model: Any) -> FloatArray:
+    """A camera model's centre (the origin of its central pixel's ray)."""
     o, _ = model.unproject([(model.width - 1) / 2.0, (model.height - 1) / 2.0])
     return np.asarray(o, dtype=np.float64)
 
@@ -286,10 +286,10 @@ class _Runner:
             joint_cov=self.joint_cov if joints is not None else None,
         )
 
-    def range_to_target(self, cap: Capture) -> float:
+    def range_to_target(self, model_world: Any) -> float:
+        """Distance from a camera (its model in the world frame) to the 3D target, metres."""
         assert self.target is not None
-        c = _camera_centre_world(self.tr, cap)
-        return float(np.linalg.norm(self.target.point_world - c))
+        return float(np.linalg.norm(self.target.point_world - _centre(model_world)))
 
 
 def _join(*notes: str) -> str:
@@ -420,8 +420,8 @@ def iter_track_traverse(
     trackers: dict[str, TrackerLike] = {des.camera: make_method(method, params)}
     trackers[des.camera].start(image0, pixel0)
     started = {des.camera}
-    last_range = {des.camera: run.range_to_target(cap0)}
     last_model = {des.camera: tr.camera_model(cap0, "world")}
+    last_range = {des.camera: run.range_to_target(last_model[des.camera])}
     for cap in later:
         cam = cap.camera
         image, problem = _read_image(tr, cap)
@@ -439,25 +439,24 @@ def iter_track_traverse(
             res, ok = start_body_tracker(run, trackers[cam], cap, method, image=image)
             if ok:
                 started.add(cam)
-                last_range[cam] = run.range_to_target(cap)
                 last_model[cam] = tr.camera_model(cap, "world")
+                last_range[cam] = run.range_to_target(last_model[cam])
             yield res
             continue
         t0 = time.perf_counter()
         pred = run.predict(cap)
-        rng = run.range_to_target(cap)
-        t_pred = 1e3 * (time.perf_counter() - t0)
+        model = tr.camera_model(cap, "world")
+        rng = run.range_to_target(model)
         scale = last_range[cam] / rng if rng > 0 and math.isfinite(rng) else 1.0
-        last_range[cam] = rng
         tracker = trackers[cam]
         extra: dict[str, Any] = {}
         if isinstance(tracker, Tracker):
             # Our tracker takes the whole predicted change of the target's image (rotation
             # and foreshortening too); the baselines get the range ratio, as in their designs.
-            model = tr.camera_model(cap, "world")
             assert run.target is not None
             extra["expected_warp"] = predict_warp(last_model[cam], model, run.target.point_world)
-            last_model[cam] = model
+        last_range[cam], last_model[cam] = rng, model
+        t_pred = 1e3 * (time.perf_counter() - t0)
         res = tracker.update(
             image, pred, frame=cap.frame, camera=cam, expected_scale=scale, **extra
         )
