@@ -123,13 +123,12 @@ def _pointing(tr: Any) -> dict[str, Any]:
 
 def run(out_dir: Path, preset: str = "demo", *, quiet: bool = False) -> dict[str, Any]:
     """Run the demo and return its summary (also written to ``out_dir/summary.json``)."""
-    import cv2
-
     from rovertrack.datasets import open_traverse, validate_traverse
+    from rovertrack.datasets.images import write_picture
     from rovertrack.evaluation.contact_sheet import contact_sheet
     from rovertrack.evaluation.report import write_report
     from rovertrack.evaluation.video import write_video
-    from rovertrack.fileio import atomic_write_bytes, atomic_write_text
+    from rovertrack.fileio import atomic_write_text
     from rovertrack.pipeline import run_batch
     from rovertrack.sim.config import load_config
     from rovertrack.sim.scenario import made_with, simulate
@@ -149,9 +148,7 @@ def run(out_dir: Path, preset: str = "demo", *, quiet: bool = False) -> dict[str
     summary["validate"] = {"ok": report.ok, "problems": [str(p) for p in report.problems]}
     with open_traverse(traverse) as tr:
         sheet = contact_sheet(tr, thumb_px=256)
-        ok, buf = cv2.imencode(".png", sheet)
-        assert ok
-        atomic_write_bytes(out_dir / "contact_sheet.png", buf.tobytes())
+        write_picture(out_dir / "contact_sheet.png", sheet)
         stops = sorted({c.stop for c in tr.captures})
         summary["traverse"] = {
             "path": str(traverse),

@@ -62,13 +62,13 @@ def handoff(
     (synthetic and real crops with the target marked). Exits 0 when the handoff gave a pixel,
     1 when it failed (the reason is in the JSON and on stderr), 2 on bad input.
     """
-    import cv2
     import numpy as np
 
     from rovertrack import __version__
     from rovertrack.datasets import open_traverse
+    from rovertrack.datasets.images import write_picture
     from rovertrack.errors import DatasetError
-    from rovertrack.fileio import atomic_write_bytes, atomic_write_text
+    from rovertrack.fileio import atomic_write_text
     from rovertrack.handoff.handoff import handoff as run_handoff
     from rovertrack.handoff.overlay import match_overlay, synthetic_png_arrays
 
@@ -90,9 +90,7 @@ def handoff(
     out.mkdir(parents=True, exist_ok=True)
 
     def png(name: str, arr: np.ndarray) -> None:
-        ok, buf = cv2.imencode(".png", arr)
-        assert ok
-        atomic_write_bytes(out / name, buf.tobytes())
+        write_picture(out / name, arr)
 
     arrays = synthetic_png_arrays(result)
     if arrays is not None:

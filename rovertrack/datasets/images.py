@@ -42,13 +42,19 @@ from rovertrack.fileio import atomic_write_bytes
 
 __all__ = [
     "IMAGE_EXTENSIONS",
+    "PICTURE_EXTENSIONS",
     "RAW_EXTENSIONS",
     "WRITE_FORMATS",
+    "check_picture_path",
     "read_depth",
     "read_image",
     "write_depth",
     "write_image",
+    "write_picture",
 ]
+
+#: Extensions of the pictures made for people (overlays, contact sheets): :func:`write_picture`.
+PICTURE_EXTENSIONS = (".png", ".jpg", ".jpeg")
 
 _OPENCV_EXTENSIONS = (".png", ".tif", ".tiff", ".pgm", ".pnm")
 #: Camera RAW extensions read through rawpy (LibRaw).
@@ -264,6 +270,59 @@ def write_image(
     data = _encode(p, np.ascontiguousarray(arr), str(fmt))
     try:
         atomic_write_bytes(p, data)
+    except OSError as err:
+        msg = f"{p}: cannot write the file ({err.strerror or err})"
+        raise DatasetError(msg) from err
+    return p
+
+
+def check_picture_path(path: str | os.PathLike[str]) -> Path:
+    """``path`` as a Path, if it names a picture :func:`write_picture` can write.
+
+    Raises
+    ------
+    DatasetError
+        For another extension.
+    """
+    p = Path(path)
+    if p.suffix.lower() not in PICTURE_EXTENSIONS:
+        msg = f"{p}: expected a .png or .jpg file name"
+        raise DatasetError(msg)
+    return p
+
+
+def write_picture(
+    path: str | os.PathLike[str], image: NDArray[Any], *, jpeg_quality: int = 88
+) -> Path:
+    """Write a picture for people (an overlay, a contact sheet) atomically, PNG or JPEG.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Target file, ``.png`` or ``.jpg``; its folder must exist.
+    image : (H, W) or (H, W, 3) ndarray of uint8
+        Grey or BGR.
+    jpeg_quality : int
+        For ``.jpg``.
+
+    Raises
+    ------
+    DatasetError
+        For another extension, an image OpenCV cannot encode, or a file that cannot be written.
+    """
+    p = check_picture_path(path)
+    params = [] if p.suffix.lower() == ".png" else [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)]
+    with _quiet_opencv():
+        try:
+            ok, buf = cv2.imencode(p.suffix.lower(), np.ascontiguousarray(image), params)
+        except cv2.error as err:
+            msg = f"{p}: cannot encode the picture: {err}"
+            raise DatasetError(msg) from err
+    if not ok:  # pragma: no cover - OpenCV raises rather than returning False
+        msg = f"{p}: cannot encode the picture"
+        raise DatasetError(msg)
+    try:
+        atomic_write_bytes(p, bytes(buf.tobytes()))
     except OSError as err:
         msg = f"{p}: cannot write the file ({err.strerror or err})"
         raise DatasetError(msg) from err

@@ -29,7 +29,7 @@ from typing import Any
 
 from rovertrack import __version__
 from rovertrack.errors import DatasetError
-from rovertrack.fileio import atomic_write_bytes, atomic_write_text
+from rovertrack.fileio import atomic_write_text
 from rovertrack.pipeline.frames import (
     FRAMES_NAME,
     as_written,
@@ -113,8 +113,7 @@ class _Overlays:
         (out / "overlays").mkdir(parents=True, exist_ok=True)
 
     def __call__(self, row: dict[str, Any]) -> None:
-        import cv2
-
+        from rovertrack.datasets.images import write_picture
         from rovertrack.evaluation.overlays import draw_overlay
 
         name, key = str(row["overlay"]), content_key(row)
@@ -123,11 +122,7 @@ class _Overlays:
             self.work.overlays_kept += 1
             return
         image, shape = _image_or_none(self.tr, row)
-        ok, buf = cv2.imencode(".png", draw_overlay(image, row, shape=shape))
-        if not ok:  # pragma: no cover - cv2 encodes any uint8 BGR image
-            msg = f"{path}: PNG encoding failed"
-            raise DatasetError(msg)
-        atomic_write_bytes(path, buf.tobytes())
+        write_picture(path, draw_overlay(image, row, shape=shape))
         self.state.overlays[name] = key
         self.state.save(self.out)
         self.work.overlays_drawn += 1

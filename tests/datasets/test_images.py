@@ -176,3 +176,19 @@ def test_pds3_img_goes_to_the_pds3_reader(tmp_path: Path, monkeypatch: pytest.Mo
     out = read_image(tmp_path / "X.IMG")
     assert seen == [tmp_path / "X.IMG"]
     np.testing.assert_array_equal(out, np.arange(12).reshape(3, 4))
+
+
+def test_pictures_for_people_are_written_atomically_and_bad_names_refused(tmp_path: Path) -> None:
+    from rovertrack.datasets.images import write_picture
+
+    bgr = np.zeros((8, 10, 3), np.uint8)
+    bgr[2:5, 3:7] = (0, 128, 255)
+    assert write_picture(tmp_path / "a.png", bgr) == tmp_path / "a.png"
+    back = cv2.imread(str(tmp_path / "a.png"))
+    assert back is not None and np.array_equal(back, bgr)
+    write_picture(tmp_path / "b.jpg", bgr[..., 0])
+    grey = cv2.imread(str(tmp_path / "b.jpg"))
+    assert grey is not None and grey.shape[:2] == (8, 10)
+    with pytest.raises(DatasetError, match=r"c\.gif: expected a \.png or \.jpg"):
+        write_picture(tmp_path / "c.gif", bgr)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.jpg"]  # no temporaries
