@@ -35,6 +35,7 @@ __all__ = [
     "Subpixel",
     "disparity_range",
     "match_along_row",
+    "rect_to_original",
     "rectified_pixel",
     "right_pixel",
     "sample_disparity",
@@ -92,10 +93,13 @@ def rectified_pixel(pair: RectifiedPair, original: CameraModel, pixel: FloatArra
     return np.asarray(pair.left.project(o + _FAR_M * d), dtype=np.float64)
 
 
-def _rect_to_original(
+def rect_to_original(
     rect: CameraModel, original: CameraModel, px: FloatArray
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    """Original pixel coordinates of rectified pixels ``px`` (..., 2) as two float32 maps."""
+    """Original pixel coordinates of rectified pixels ``px`` (..., 2) as two float32 maps.
+
+    Each rectified pixel's ray, far away, projected by the ``original`` model.
+    """
     o, d = rect.unproject(px)
     uv = original.project(o + _FAR_M * d)
     return uv[..., 0].astype(np.float32), uv[..., 1].astype(np.float32)
@@ -196,7 +200,7 @@ def _lk_refine(
         patches = []
         for s in (0.0, -0.5, 0.5):
             px = np.stack([u + s + du, v + dv], axis=-1)
-            mx, my = _rect_to_original(pair.right, right, px)
+            mx, my = rect_to_original(pair.right, right, px)
             if not np.all(_inside(mx, my, right)):
                 return None
             patches.append(np.asarray(_remap(right_image, mx, my), dtype=np.float64).ravel())
@@ -268,7 +272,7 @@ def match_along_row(
     # Template centred exactly on (ur, vr), resampled from the original left image.
     offs = np.arange(-k, k + 1, dtype=np.float64)
     du, dv = np.meshgrid(offs, offs)
-    mx, my = _rect_to_original(pair.left, left, np.stack([ur + du, vr + dv], axis=-1))
+    mx, my = rect_to_original(pair.left, left, np.stack([ur + du, vr + dv], axis=-1))
     if not np.all(_inside(mx, my, left)):
         return _no_match("outside_image")
     template = np.asarray(_remap(left_image, mx, my), dtype=np.float32)
@@ -281,7 +285,7 @@ def match_along_row(
     u_first = ur - d_hi
     cols = u_first - k + np.arange(n + 2 * k, dtype=np.float64)
     cu, cv = np.meshgrid(cols, vr + offs)
-    bx, by = _rect_to_original(pair.right, right, np.stack([cu, cv], axis=-1))
+    bx, by = rect_to_original(pair.right, right, np.stack([cu, cv], axis=-1))
     col_ok = np.all(_inside(bx, by, right), axis=0)
     if not np.any(col_ok):
         return _no_match("outside_image")

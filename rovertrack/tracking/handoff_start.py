@@ -201,7 +201,14 @@ def _finish(
     # one started at the bare prediction would report its error as "tracked" ever after.
     started = res.status == "tracked"
     if started:
-        tracker.start(image, res.pixel)
+        from rovertrack.tracking.tracker import Tracker
+        from rovertrack.tracking.view import StereoView
+
+        if isinstance(tracker, Tracker):
+            view = StereoView(run.tr, cap, image, run.stereo_view_inputs(cap))
+            tracker.start(image, res.pixel, geometry=view)
+        else:
+            tracker.start(image, res.pixel)
     timings = dict(res.timings_ms)
     timings["total"] = 1e3 * (time.perf_counter() - t0)
     return dataclasses.replace(res, timings_ms=timings), started

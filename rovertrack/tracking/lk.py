@@ -116,6 +116,8 @@ class LKResult:
         pixels (NaN when not evaluated).
     zncc : float
         Zero-mean NCC between the warped image and the template at level 0.
+    limited_levels : tuple of int
+        The levels whose change exceeded the step limit (and was discarded).
     """
 
     status: LKStatus
@@ -124,6 +126,7 @@ class LKResult:
     iterations: int
     rms: float
     zncc: float
+    limited_levels: tuple[int, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -203,11 +206,18 @@ def _corner_move(half: int, w0: _Warp, w1: _Warp) -> float:
 
 
 def _sample(
-    lv: _Level, img: NDArray[np.float32], mask: NDArray[np.bool_] | None, w: _Warp
+    lv: _Level,
+    img: NDArray[np.float32],
+    mask: NDArray[np.bool_] | None,
+    w: _Warp,
+    offsets: tuple[NDArray[np.float32], NDArray[np.float32]] | None = None,
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """The image at the warped template grid (bicubic), and where that sample is valid."""
     mx = w[0] * lv.grid_u + w[1] * lv.grid_v + np.float32(w[4])
     my = w[2] * lv.grid_u + w[3] * lv.grid_v + np.float32(w[5])
+    if offsets is not None:
+        mx = mx + offsets[0]
+        my = my + offsets[1]
     mx, my = mx.astype(np.float32, copy=False), my.astype(np.float32, copy=False)
     warped = np.asarray(_remap(img, mx[None, :], my[None, :]), dtype=np.float64).ravel()
     return warped, lv.valid & _inside_and_valid(img.shape, mask, mx, my)
@@ -219,9 +229,10 @@ def _solve(
     mask: NDArray[np.bool_] | None,
     w: _Warp,
     affine: bool,
+    offsets: tuple[NDArray[np.float32], NDArray[np.float32]] | None = None,
 ) -> tuple[str, FloatArray | None]:
     """One Gauss-Newton step: ("", dp (6,)) or (failure status, None)."""
-    warped, ok = _sample(lv, img, mask, w)
+    warped, ok = _sample(lv, img, mask, w, offsets)
     n_valid = int(np.count_nonzero(ok))
     if n_valid < max(_MIN_VALID_FRACTION * lv.valid.size, 9):
         return "outside_image", None
@@ -269,10 +280,14 @@ def _compose_inverse(w: _Warp, dp: FloatArray) -> _Warp:
 
 
 def _evaluate(
-    lv: _Level, img: NDArray[np.float32], mask: NDArray[np.bool_] | None, w: _Warp
+    lv: _Level,
+    img: NDArray[np.float32],
+    mask: NDArray[np.bool_] | None,
+    w: _Warp,
+    offsets: tuple[NDArray[np.float32], NDArray[np.float32]] | None = None,
 ) -> tuple[float, float]:
     """(rms after gain and bias, zncc) of the warped level-0 patch against the template."""
-    warped, ok = _sample(lv, img, mask, w)
+    warped, ok = _sample(lv, img, mask, w, offsets)
     if np.count_nonzero(ok) < 3:
         return math.nan, math.nan
     wc, tc = warped[ok], lv.values[ok]
@@ -293,6 +308,7 @@ def track_affine(
     eps_px: float = 0.01,
     step_limit_px: float = 1.0,
     affine: bool = True,
+    offsets: ArrayLike | None = None,
 ) -> LKResult:
     """Match ``template`` into an image pyramid from ``warp0``, coarse to fine.
 
@@ -351,6 +367,14 @@ def track_affine(
     if not (step_limit_px > 0):
         msg = f"step_limit_px: expected a positive number of pixels, got {step_limit_px}"
         raise ValueError(msg)
+    off0 = None
+    if offsets is not None:
+        o = np.asarray(offsets, dtype=np.float32)
+        n0 = template._levels[0].grid_u.size
+        if o.shape != (n0, 2) or not np.all(np.isfinite(o)):
+            msg = f"offsets: expected finite ({n0}, 2) level-0 offsets, got shape {o.shape}"
+            raise ShapeError(msg)
+        off0 = (np.ascontiguousarray(o[:, 0]), np.ascontiguousarray(o[:, 1]))
 
     def failure(status: LKStatus, reason: str, iterations: int) -> LKResult:
         return LKResult(status, reason, w0.copy(), iterations, math.nan, math.nan)
@@ -362,6 +386,7 @@ def track_affine(
     t_level0 = w0[:, 2].copy()
     iterations = 0
     limited: list[str] = []
+    limited_levels: list[int] = []
     for k in range(L - 1, -1, -1):
         lv = template._levels[k]
         if not template.usable[k]:
@@ -372,7 +397,7 @@ def track_affine(
         move = 0.0
         for _ in range(int(max_iterations)):
             iterations += 1
-            status, dp = _solve(lv, imgs[k], ms[k], w, affine)
+            status, dp = _solve(lv, imgs[k], ms[k], w, affine, off0 if k == 0 else None)
             if dp is None:
                 if k == 0 or status == "diverged":
                     return failure(status, f"level {k}: {_WHY[status]}", iterations)  # type: ignore[arg-type]
@@ -389,13 +414,14 @@ def track_affine(
                 break
         if move > step_limit_px:
             limited.append(f"level {k}: corners moved {move:.2f} px > {step_limit_px:g} px")
+            limited_levels.append(k)
             w = start
         a00, a01, a10, a11 = w[:4]
         t_level0 = from_level(np.array(w[4:]), k)
     final: _Warp = (a00, a01, a10, a11, float(t_level0[0]), float(t_level0[1]))
     warp = np.array([[a00, a01, final[4]], [a10, a11, final[5]]])
-    rms, zncc = _evaluate(lv0, imgs[0], ms[0], final)
+    rms, zncc = _evaluate(lv0, imgs[0], ms[0], final, off0)
     if limited:
         reason = "; ".join(limited) + ", kept the previous warp"
-        return LKResult("step_limit", reason, warp, iterations, rms, zncc)
+        return LKResult("step_limit", reason, warp, iterations, rms, zncc, tuple(limited_levels))
     return LKResult("ok", "", warp, iterations, rms, zncc)

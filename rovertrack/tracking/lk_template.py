@@ -89,6 +89,28 @@ class AffineTemplate:
             _levels=self._levels[:1],
         )
 
+    def without(self, drop: NDArray[np.bool_]) -> AffineTemplate:
+        """This template's level 0 alone with the pixels ``drop`` (N,) made invalid.
+
+        Its normal equations are recomputed over the pixels left; a level left with too few
+        valid pixels or too little texture is not ``usable``.
+        """
+        lv = self._levels[0]
+        d = np.asarray(drop, dtype=bool).reshape(-1)
+        if d.shape != lv.valid.shape:
+            msg = f"drop: expected {lv.valid.size} flags (the level-0 pixels), got {d.size}"
+            raise ShapeError(msg)
+        new = _finish_level(
+            lv.half, lv.grid_u, lv.grid_v, lv.values, lv.valid & ~d, lv.sd, lv.usable
+        )
+        return AffineTemplate(
+            levels=1,
+            half_sizes=self.half_sizes[:1],
+            centre=self.centre,
+            usable=(new.usable,),
+            _levels=(new,),
+        )
+
     def patch(self, level: int = 0) -> NDArray[np.float32]:
         """The template at ``level``, ``(2 h + 1, 2 h + 1)`` float32 (NaN where invalid)."""
         lv = self._levels[level]
@@ -157,28 +179,53 @@ def _prepare_level(
         [gx * xs, gx * ys, gy * xs, gy * ys, gx, gy, values, np.ones_like(values)], axis=-1
     ).reshape(n * n, 8)
     flat_valid = valid.ravel()
-    sd[~flat_valid] = 0.0
-    hessian = sd.T @ sd
-    usable = False
     n_valid = int(flat_valid.sum())
+    textured = False
     if n_valid >= max(_MIN_VALID_FRACTION * n * n, 9):
         g = np.stack([gx.ravel()[flat_valid], gy.ravel()[flat_valid]])
         weakest = float(np.linalg.eigvalsh(g @ g.T / n_valid)[0])
-        usable = weakest > _MIN_GRADIENT**2 and _rcond(hessian) > _MIN_RCOND
+        textured = weakest > _MIN_GRADIENT**2
+    return _finish_level(
+        half,
+        xs.ravel().astype(np.float32),
+        ys.ravel().astype(np.float32),
+        values.ravel().copy(),
+        flat_valid,
+        sd,
+        textured,
+    )
+
+
+def _finish_level(
+    half: int,
+    grid_u: NDArray[np.float32],
+    grid_v: NDArray[np.float32],
+    values: FloatArray,
+    valid: NDArray[np.bool_],
+    sd: FloatArray,
+    textured: bool,
+) -> _Level:
+    """A level from its pixels and steepest-descent images: the normal equations over
+    the ``valid`` pixels; usable when ``textured`` with enough valid pixels, not singular."""
+    sd = sd.copy()
+    sd[~valid] = 0.0
+    hessian = sd.T @ sd
+    n_valid = int(valid.sum())
+    usable = textured and n_valid >= max(_MIN_VALID_FRACTION * valid.size, 9)
+    usable = usable and _rcond(hessian) > _MIN_RCOND
     hessian_t = hessian[np.ix_(_TRANSLATION, _TRANSLATION)].copy()
-    h_inv = (_inverse(hessian, usable), _inverse(hessian_t, usable))
     return _Level(
         half=half,
-        grid_u=xs.ravel().astype(np.float32),
-        grid_v=ys.ravel().astype(np.float32),
-        values=values.ravel().copy(),
-        valid=flat_valid,
+        grid_u=grid_u,
+        grid_v=grid_v,
+        values=values,
+        valid=valid,
         n_valid=n_valid,
         sd=sd,
         sd_t=np.ascontiguousarray(sd[:, _TRANSLATION]),
         hessian=hessian,
         hessian_t=hessian_t,
-        h_inv=h_inv,
+        h_inv=(_inverse(hessian, usable), _inverse(hessian_t, usable)),
         usable=usable,
     )
 

@@ -103,6 +103,24 @@ class TrackerParams:
         shading a moving sun changes across a rock; 0 matches the raw intensities.
     normalize_floor : float, (0, 1]
         Lowest local standard deviation the normalisation divides by (image units).
+        The default sigma 6 px (8 px before the fine stage) kept the moving-sun traverse of
+        the benchmark tracked with the fine stage, whose small template the shadows reach
+        first; 7 px lost it, 4-5 px lost low-texture traverses at long range.
+    lk_fine_half_px : int, 0 or [2, 64]
+        Half size of the fine stage's template (:mod:`rovertrack.tracking.fine`: level 0,
+        translation only, after the large templates); 0 turns the stage off. On the
+        benchmark's 11 traverses, 6 px (13x13) took the mast median error from 0.33 to 0.14 px
+        and the last mast images' from 1.6 to 0.8 px (median); 4-5 px left more relief bias
+        unmeasured, 8-10 px brought unflagged failures back.
+    lk_fine_step_px : float, (0, 10]
+        The fine stage's step limit (corner displacement, level-0 pixels): beyond it the
+        large templates' answer is kept.
+    lk_fine_min_zncc : float, [-1, 1]
+        Lowest zero-mean NCC of the fine stage's match for its answer to replace the large
+        templates' (a moving shadow reaches its small template first).
+    lk_relief : bool
+        Follow the relief measured under the fine template from the stereo pair
+        (:mod:`rovertrack.tracking.relief`) when the runner gives the view's geometry.
     """
 
     ncc_level: int = 2
@@ -124,11 +142,15 @@ class TrackerParams:
     lk_max_offset_px: float = 8.0
     lk_combine: str = "median"
     lk_affine: bool = True
-    normalize_sigma_px: float = 8.0
+    normalize_sigma_px: float = 6.0
     normalize_floor: float = 0.01
     reanchor_min_ncc: float = 0.85
     reanchor_min_zncc: float = 0.85
     reanchor_zncc_drop: float = 0.03
+    lk_fine_half_px: int = 6
+    lk_fine_step_px: float = 1.0
+    lk_fine_min_zncc: float = 0.85
+    lk_relief: bool = True
 
     def __post_init__(self) -> None:
         hints = get_type_hints(type(self))
@@ -236,6 +258,9 @@ _RANGES: dict[str, tuple[Any, str]] = {
     "reanchor_min_ncc": _between(-1, 1),
     "reanchor_min_zncc": _between(-1, 1),
     "reanchor_zncc_drop": _between(0, 2),
+    "lk_fine_half_px": (lambda x: x == 0 or 2 <= x <= 64, "0 (off) or an integer in [2, 64]"),
+    "lk_fine_step_px": _between(0, 10, open_lo=True),
+    "lk_fine_min_zncc": _between(-1, 1),
 }
 
 

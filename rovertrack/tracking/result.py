@@ -45,7 +45,7 @@ TrackStatus = Literal["tracked", "fallback", "lost", "missing_image"]
 #: The values of :attr:`TrackResult.status`, from best to worst.
 TRACK_STATUSES: tuple[str, ...] = get_args(TrackStatus)
 #: Keys of :attr:`TrackResult.timings_ms` that get a CSV column (others are dropped by to_row).
-TIMING_STAGES = ("predict", "pyramid", "ncc", "lk", "check_3d", "total")
+TIMING_STAGES = ("predict", "pyramid", "ncc", "lk", "relief", "stereo_inputs", "check_3d", "total")
 
 _TEXT_COLUMNS = ("camera", "method", "status", "reason")
 _WARP_COLUMNS = tuple(f"warp_{i}{j}" for i in range(2) for j in range(3))

@@ -47,7 +47,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -62,6 +62,7 @@ from rovertrack.tracking.params import TrackerParams
 from rovertrack.tracking.result import TrackResult
 from rovertrack.tracking.results_io import read_results, write_results
 from rovertrack.tracking.tracker import Tracker, TrackerLike
+from rovertrack.tracking.view import StereoInputs, StereoView
 from rovertrack.tracking.warp_prediction import predict_warp
 
 if TYPE_CHECKING:
@@ -155,6 +156,56 @@ class _Runner:
         self.tr, self.params, self.check_3d = tr, params, check_3d
         self.joint_cov = np.eye(2) * joint_sigma_rad**2
         self.target: _Target | None = None
+        self._stereo: dict[tuple[int, str], StereoInputs | None] = {}
+        # The last stereo() call's rectification and image reading, ms.
+        self.stereo_ms = self.read_ms = 0.0
+
+    def stereo_view_inputs(self, cap: Capture) -> Callable[[], tuple[StereoInputs | None, float]]:
+        """For :class:`StereoView`: the capture's stereo inputs, and the ms spent making them.
+
+        Reading the partner image and rectifying the pair are the runner's (the 3D check of
+        the capture needs them too and finds them made): not the tracker's time.
+        """
+
+        def get() -> tuple[StereoInputs | None, float]:
+            st = self.stereo(cap)
+            return st, self.read_ms + self.stereo_ms
+
+        return get
+
+    def stereo(self, cap: Capture) -> StereoInputs | None:
+        """The stereo partner of a left capture: its models, image and rectification.
+
+        Shared by the 3D check and the tracker's relief of the same capture (one image read
+        and one rectification); the last two captures' are kept. None without a partner.
+        """
+        from rovertrack.calib.stereo import rectify_pair
+
+        key = (cap.frame, cap.camera)
+        self.stereo_ms = self.read_ms = 0.0
+        if key not in self._stereo:
+            tr = self.tr
+            right = _partner(tr, cap.camera)
+            got: StereoInputs | None = None
+            if right is not None:
+                t0 = time.perf_counter()
+                try:
+                    cap_r = tr.capture(cap.frame, right)
+                    image_r = tr.image(cap_r)
+                except DatasetError:
+                    cap_r = None
+                self.read_ms = 1e3 * (time.perf_counter() - t0)
+                if cap_r is not None:
+                    left_model = tr.camera_model(cap, "rover")
+                    right_model = tr.camera_model(cap_r, "rover")
+                    t0 = time.perf_counter()
+                    pair = rectify_pair(left_model, right_model)
+                    self.stereo_ms = 1e3 * (time.perf_counter() - t0)
+                    got = StereoInputs(left_model, right_model, image_r, pair)
+            while len(self._stereo) >= 2:
+                self._stereo.pop(next(iter(self._stereo)))
+            self._stereo[key] = got
+        return self._stereo[key]
 
     # -------------------------------------------------------------- stereo
     def measure(
@@ -167,27 +218,25 @@ class _Runner:
         from rovertrack.pointing import designate, with_joint_uncertainty
 
         tr = self.tr
-        right = _partner(tr, cap.camera)
-        if right is None:
+        st = self.stereo(cap)
+        if st is None:
             return None, 0.0
-        try:
-            cap_r = tr.capture(cap.frame, right)
-        except DatasetError:
-            return None, 0.0
-        left_model, right_model = tr.camera_model(cap, "rover"), tr.camera_model(cap_r, "rover")
+        t0 = time.perf_counter() - 1e-3 * self.stereo_ms  # the rectification, not the reading
+        left_model, right_model = st.left_model, st.right_model
         w, h = left_model.image_size
         if not (-0.5 <= pixel[0] <= w - 0.5 and -0.5 <= pixel[1] <= h - 0.5):
             return None, 0.0
-        images = (tr.image(cap) if left_image is None else left_image, tr.image(cap_r))
-        t0 = time.perf_counter()
+        image = tr.image(cap) if left_image is None else left_image
         d = designate(
-            *images,
+            image,
+            st.right_image,
             left_model,
             right_model,
             pixel,
             T_world_from_rover=cap.T_world_from_rover_est,
             min_range_m=_MIN_RANGE_M,
             max_range_m=_MAX_RANGE_M,
+            rectified=st.pair,
         )
         joints = _joints(tr, cap)
         if joints is not None and d.ok:
@@ -418,7 +467,12 @@ def iter_track_traverse(
     )
     assert image0 is not None
     trackers: dict[str, TrackerLike] = {des.camera: make_method(method, params)}
-    trackers[des.camera].start(image0, pixel0)
+    first_tracker = trackers[des.camera]
+    if isinstance(first_tracker, Tracker):
+        view = StereoView(tr, cap0, image0, run.stereo_view_inputs(cap0))
+        first_tracker.start(image0, pixel0, geometry=view)
+    else:
+        first_tracker.start(image0, pixel0)
     started = {des.camera}
     last_model = {des.camera: tr.camera_model(cap0, "world")}
     last_range = {des.camera: run.range_to_target(last_model[des.camera])}
@@ -455,6 +509,14 @@ def iter_track_traverse(
             # and foreshortening too); the baselines get the range ratio, as in their designs.
             assert run.target is not None
             extra["expected_warp"] = predict_warp(last_model[cam], model, run.target.point_world)
+            extra["geometry"] = StereoView(
+                tr,
+                cap,
+                image,
+                run.stereo_view_inputs(cap),
+                model_world=model,
+                target_world=run.target.point_world,
+            )
         last_range[cam], last_model[cam] = rng, model
         t_pred = 1e3 * (time.perf_counter() - t0)
         res = tracker.update(

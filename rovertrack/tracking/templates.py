@@ -45,6 +45,7 @@ class Anchor:
     ncc_valid: NDArray[np.float32]  # 1.0 where valid, at ncc_level
     lk: tuple[AffineTemplate, ...]
     lk_fine: tuple[AffineTemplate, ...]  # the same at level 0 only (empty for lk_levels 1)
+    small: AffineTemplate | None = None  # the final translation-only template
 
 
 @dataclass(frozen=True, eq=False)
@@ -129,6 +130,11 @@ def cut_anchor(
     )
     # Level 0 of each template alone (the retry when a coarse level lacks valid pixels).
     fine = tuple(t.finest() for t in lk) if k > 1 else ()
+    small = None
+    if p.lk_fine_half_px > 0:
+        small = make_template(
+            crop.lk_images[0], local, p.lk_fine_half_px, levels=1, mask=crop.masks[0]
+        )
     return Anchor(
         pixel=pixel.copy(),
         origin=crop.origin,
@@ -136,6 +142,7 @@ def cut_anchor(
         ncc_valid=np.asarray(crop.masks[L], dtype=np.float32),
         lk=lk,
         lk_fine=fine,
+        small=small,
     )
 
 

@@ -15,7 +15,14 @@ and then, for every new image and the prediction of the target's pixel there
    (:func:`~rovertrack.tracking.lk.track_affine`) from the NCC answer, once per template size of
    ``lk_template_half_px``, each against its ORIGINAL template, with the per-level step limit;
    the sizes that end "ok" are combined (``lk_combine``: their median, the default, or the
-   largest size);
+   largest size). A size whose coarse level only was step-limited (discarded, as the paper
+   says, the next level going on from the kept warp) and whose level 0 then converged with a
+   ZNCC of at least ``reanchor_min_zncc`` counts as ok. When no size is ok and the relief
+   under the fine template gives another linear map, they are tried again from it;
+3b. **fine stage** (:mod:`rovertrack.tracking.fine`): one small template
+   (``lk_fine_half_px``, level 0, translation only, each pixel matched where its own 3D
+   point projects when the runner gives the view's geometry) refines the combined answer;
+   it removes most of the bias the patch's relief gives the large templates (below);
 4. **status**: LK ok -> ``"tracked"``; LK failed but NCC ok -> ``"fallback"`` with the NCC pixel
    and LK's reason; NCC failed -> ``"lost"`` with NCC's reason.
 
@@ -60,10 +67,13 @@ less accurate NCC pixel would carry its error into every later image, reported a
 (on the benchmark's seed 5 such a re-anchor made a 10 px fallback error into 90 px of
 "tracked" answers). Each re-anchor at a tracked pixel keeps the error of that image: on the
 simulated approaches, matching a template cut at the true pixel into the next image (with the
-true warp) ends a systematic ~0.1 px/m upwards (the rock's relief within the template, whose
-parallax no affine warp follows; it grows with the template's size: 0.0 / 0.07 / 0.12 /
-0.18 / 0.35 px m for half sizes 4 / 6 / 8 / 10 / 14), so ~10 re-anchors over a 10 m approach
-leave the last images 1-5 px off: see docs/benchmarks.md.
+true warp) ends 0.1-1 px m off (px times range) per stop, with the same sign at every stop
+for one rock (its relief within the template, whose parallax no affine warp follows; it grows
+with the template's size), so ~10 re-anchors over a 10 m approach left the last images
+1.5-3 px off. The fine stage's small template, matched through the relief measured under it
+(:mod:`rovertrack.tracking.relief`), leaves 0.8 px (median; see docs/benchmarks.md). With the
+true range maps instead of the stereo relief it would leave 0.4 px: the rest is the stereo's.
+A new fine template is cut (and its relief measured) with every re-anchor.
 
 Template sizes
 --------------
@@ -79,13 +89,17 @@ level) is retried at level 0 alone from the NCC answer.
 Speed
 -----
 Only a crop of each image around the search window (plus the templates' reach) is normalised
-and filtered into a pyramid, never the whole image: an update on a 1024x1024 image with three
-templates takes about 4 ms on one core (normalisation and pyramid 0.8, NCC 0.5, Lucas-Kanade
-2.2 ms, re-anchors ~1.5 ms when they happen), the 3D check aside.
+and filtered into a pyramid, never the whole image. On the benchmark (1024x1024, one core)
+an update takes 5.4-5.9 ms median (normalisation and pyramid ~0.9, NCC ~0.6, Lucas-Kanade
+with the fine stage ~2.5 ms), 4.0-4.5 ms without the fine stage; the relief under a new fine
+template, at the designation and at re-anchors (~40 % of the updates), adds ~11 ms median to
+those (the centre's stereo match and the per-pixel disparities; the partner image and the
+rectified pair are the runner's, shared with its 3D check, which is not counted either).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -97,6 +111,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from rovertrack.calib.base import FloatArray
 from rovertrack.errors import ShapeError
+from rovertrack.tracking import fine as fine_stage
 from rovertrack.tracking.params import TrackerParams
 from rovertrack.tracking.result import TrackResult, TrackStatus
 from rovertrack.tracking.templates import (
@@ -109,6 +124,7 @@ from rovertrack.tracking.templates import (
 
 if TYPE_CHECKING:
     from rovertrack.pointing import Prediction
+    from rovertrack.tracking.fine import FineTemplate, ViewGeometry
     from rovertrack.tracking.lk import LKResult
 
 __all__ = ["Tracker", "TrackerLike", "TrackerParams", "search_window"]
@@ -212,11 +228,13 @@ class _State:
     ncc_warp: FloatArray | None = None
     # The refined ZNCC of the first tracked image since the templates were cut (NaN before).
     zncc_ref: float = math.nan
+    # The last stage's small template (it may outlive a re-anchor of the large ones).
+    fine: FineTemplate | None = None
 
     def moved(self, A: FloatArray, *, lost: bool, zncc_ref: float | None = None) -> _State:
         """The same templates with another warp."""
         ref = self.zncc_ref if zncc_ref is None else zncc_ref
-        return _State(self.anchor, A, lost, self.ncc, self.ncc_warp, ref)
+        return dataclasses.replace(self, A=A, lost=lost, zncc_ref=ref)
 
 
 class Tracker:
@@ -283,9 +301,17 @@ class Tracker:
         return img, m.astype(np.bool_, copy=False)
 
     def start(
-        self, image: NDArray[Any], pixel: ArrayLike, *, mask: NDArray[np.bool_] | None = None
+        self,
+        image: NDArray[Any],
+        pixel: ArrayLike,
+        *,
+        mask: NDArray[np.bool_] | None = None,
+        geometry: ViewGeometry | None = None,
     ) -> None:
         """Cut the original templates from the designation image at ``pixel`` (u, v).
+
+        ``geometry``: the image's (:class:`~rovertrack.tracking.fine.ViewGeometry`), to measure
+        the relief under the fine template (ignored with ``lk_relief=False``).
 
         Raises
         ------
@@ -294,14 +320,24 @@ class Tracker:
         """
         img, m = self._checked(image, mask)
         q = _check_pixel(pixel, img.shape)
-        self._state = _State(cut_anchor(img, m, q, self.params), np.eye(2), lost=False)
+        anchor = cut_anchor(img, m, q, self.params)
+        fine = fine_stage.cut(anchor.small, q, self._relief_source(geometry))
+        self._state = _State(anchor, np.eye(2), lost=False, fine=fine)
         self._saved = None
 
     def reanchor(
-        self, image: NDArray[Any], pixel: ArrayLike, *, mask: NDArray[np.bool_] | None = None
+        self,
+        image: NDArray[Any],
+        pixel: ArrayLike,
+        *,
+        mask: NDArray[np.bool_] | None = None,
+        geometry: ViewGeometry | None = None,
     ) -> None:
         """Cut new templates from ``image`` at ``pixel``; the warp restarts at identity."""
-        self.start(image, pixel, mask=mask)
+        self.start(image, pixel, mask=mask, geometry=geometry)
+
+    def _relief_source(self, geometry: ViewGeometry | None) -> ViewGeometry | None:
+        return geometry if self.params.lk_relief else None
 
     def reject_last(self) -> None:
         """Undo the last :meth:`update` (e.g. rejected by the 3D check) and count it as lost.
@@ -322,15 +358,17 @@ class Tracker:
     # ------------------------------------------------------------------ stages
     def _refine(
         self,
-        anchor: Anchor,
+        state: _State,
         pyr: Sequence[NDArray[np.float32]],
         masks: Sequence[NDArray[np.bool_]],
         warp0: FloatArray,
+        moved: Any,
     ) -> tuple[FloatArray | None, float, str]:
-        """LK with every template size; (combined warp or None, its zncc, failure reason)."""
+        """LK with every template size, then the fine stage; (warp or None, zncc, reason)."""
         from rovertrack.tracking.lk import track_affine
 
         p = self.params
+        anchor = state.anchor
         start = warp0[:, 2]
         good: list[LKResult] = []
         reasons: list[str] = []
@@ -350,7 +388,12 @@ class Tracker:
                 top = None if used is None else used[:1]
                 res = track_affine(anchor.lk_fine[i], pyr[:1], warp0, masks=top, **options)
             W = np.asarray(res.warp, dtype=np.float64)
-            if res.status != "ok":
+            coarse_only = (
+                res.status == "step_limit"
+                and 0 not in res.limited_levels
+                and float(res.zncc) >= p.reanchor_min_zncc
+            )
+            if res.status != "ok" and not coarse_only:
                 reasons.append(_LK_REASONS.get(res.status, f"lk_{res.status}"))
             elif (
                 not np.all(np.isfinite(W))
@@ -364,14 +407,16 @@ class Tracker:
         if not good:
             return None, math.nan, reasons[-1] if reasons else "lk_diverged"
         if p.lk_combine == "largest" or len(good) == 1:
-            best = good[-1]  # templates are in increasing size
-            return np.asarray(best.warp, dtype=np.float64), float(best.zncc), ""
-        pixels = np.array([np.asarray(r.warp)[:, 2] for r in good], dtype=np.float64)
-        med = np.median(pixels, axis=0)
-        k = int(np.argmin(np.hypot(*(pixels - med).T)))
-        W = np.array(good[k].warp, dtype=np.float64)
-        W[:, 2] = med
-        return W, float(good[k].zncc), ""
+            chosen = good[-1]  # templates are in increasing size
+            W = np.array(chosen.warp, dtype=np.float64)
+        else:
+            pixels = np.array([np.asarray(r.warp)[:, 2] for r in good], dtype=np.float64)
+            med = np.median(pixels, axis=0)
+            chosen = good[int(np.argmin(np.hypot(*(pixels - med).T)))]
+            W = np.array(chosen.warp, dtype=np.float64)
+            W[:, 2] = med
+        W, _ = fine_stage.refine(state.fine, pyr, used, W, p, moved)
+        return W, float(chosen.zncc), ""
 
     # ------------------------------------------------------------------ update
     def update(
@@ -384,6 +429,7 @@ class Tracker:
         mask: NDArray[np.bool_] | None = None,
         expected_scale: float = 1.0,
         expected_warp: ArrayLike | None = None,
+        geometry: ViewGeometry | None = None,
     ) -> TrackResult:
         """Find the target in a new image of the stream.
 
@@ -407,6 +453,10 @@ class Tracker:
             (:func:`~rovertrack.tracking.warp_prediction.predict_warp`: scale, rotation,
             foreshortening); when given (finite, positive determinant) it multiplies the warp
             instead of ``expected_scale``.
+        geometry : ViewGeometry, optional
+            This image's geometry (:class:`~rovertrack.tracking.fine.ViewGeometry`): with it
+            (and ``lk_relief``) the fine stage follows the relief measured under its template,
+            the large templates' warp is predicted from it, and new fine templates get theirs.
 
         Returns
         -------
@@ -441,6 +491,13 @@ class Tracker:
                 raise ShapeError(msg)
             if np.all(np.isfinite(E)) and float(np.linalg.det(E)) > 0:
                 A_pred = E @ state.A
+        geometry = self._relief_source(geometry)
+        moved = fine_stage.motion(state.fine, geometry)
+        # The patch's own linear map (its relief and the view's change): the first guess when
+        # it agrees closely with the plane-facing one, else the second.
+        A_other = fine_stage.predicted_linear(state.fine, moved, A_pred)
+        if A_other is not None and fine_stage.agrees(A_other, A_pred):
+            A_pred, A_other = A_other, A_pred
         timings: dict[str, float] = {}
         half = search_window(prediction, p)
         common: dict[str, Any] = {
@@ -500,8 +557,14 @@ class Tracker:
 
         t = time.perf_counter()
         W, zncc, lk_reason = self._refine(
-            state.anchor, crop.lk_images, masks, np.hstack([A_pred, ncc_local[:, None]])
+            state, crop.lk_images, masks, np.hstack([A_pred, ncc_local[:, None]]), moved
         )
+        if W is None and A_other is not None:
+            # E.g. the steeper view of a tilted patch changes its foreshortening more than the
+            # plane-facing prediction says (the last stops of an approach).
+            W, zncc, lk_reason = self._refine(
+                state, crop.lk_images, masks, np.hstack([A_other, ncc_local[:, None]]), moved
+            )
         timings["lk"] = 1e3 * (time.perf_counter() - t)
         warp0 = np.hstack([A_pred, ncc_px[:, None]])
         if W is None:
@@ -521,7 +584,9 @@ class Tracker:
         ref = zncc if math.isnan(state.zncc_ref) else state.zncc_ref
         faded = zncc < ref - p.reanchor_zncc_drop or zncc < p.reanchor_min_zncc
         if self._out_of_scale(A_new) or faded:
-            new = _State(cut_anchor(img, m, W[:, 2].copy(), p), np.eye(2), lost=False)
+            anchor = cut_anchor(img, m, W[:, 2].copy(), p)
+            fine = fine_stage.cut(anchor.small, W[:, 2], geometry, timings)
+            new = _State(anchor, np.eye(2), lost=False, fine=fine)
             notes.append("reanchored")
         elif match.score < p.reanchor_min_ncc:
             # Only the coarse search's template is re-cut (from this image's crop, normalised
@@ -535,7 +600,9 @@ class Tracker:
                 lk=(),
                 lk_fine=(),
             )
-            new = _State(state.anchor, A_new, False, ncc, A_new, ref)
+            new = dataclasses.replace(
+                state, A=A_new, lost=False, ncc=ncc, ncc_warp=A_new, zncc_ref=ref
+            )
             notes.append("ncc_reanchored")
         else:
             new = state.moved(A_new, lost=False, zncc_ref=ref)

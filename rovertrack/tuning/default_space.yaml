@@ -29,6 +29,13 @@ lk_max_offset_px: {type: float, low: 2.0, high: 16.0, log: true}
 lk_combine: {type: categorical, choices: [median, largest]}
 lk_affine: {type: categorical, choices: [true, false]}
 
+# The fine stage: a small translation-only template after the large ones (0: off), its step
+# limit and ZNCC floor, and whether it follows the stereo relief under it.
+lk_fine_half_px: {type: categorical, choices: [0, 4, 5, 6, 7, 8]}
+lk_fine_step_px: {type: float, low: 0.5, high: 2.0}
+lk_fine_min_zncc: {type: float, low: 0.6, high: 0.95}
+lk_relief: {type: categorical, choices: [true, false]}
+
 # Checks and template policy: the 3D check's distance, and the re-anchor rules (new templates
 # when a singular value of the warp leaves [1 / reanchor_scale, reanchor_scale], or when the
 # refined ZNCC drops by reanchor_zncc_drop below the templates' first match or under
@@ -40,4 +47,4 @@ reanchor_min_zncc: {type: float, low: 0.5, high: 0.95}
 reanchor_min_ncc: {type: float, low: 0.5, high: 0.95}
 
 # Photometric normalisation before matching (0: raw intensities).
-normalize_sigma_px: {type: categorical, choices: [0.0, 2.0, 4.0, 8.0]}
+normalize_sigma_px: {type: categorical, choices: [0.0, 2.0, 4.0, 6.0, 8.0]}

@@ -234,6 +234,7 @@ def test_step_limit_keeps_the_previous_estimate():
     w0 = start(c)
     limited = track_affine(T, pyr, w0, step_limit_px=1.0)
     assert limited.status == "step_limit" and "level 0" in limited.reason
+    assert limited.limited_levels == (0,)
     np.testing.assert_array_equal(limited.warp, w0)
     free = track_affine(T, pyr, w0, step_limit_px=5.0)
     assert free.ok and corner_error(free.warp, true_warp(M, c), 15) < 0.05  # px
@@ -251,10 +252,68 @@ def test_step_limit_per_level():
     res = track_affine(T, pyr, start(c))
     assert res.status == "step_limit"
     assert all(f"level {k}" in res.reason for k in (0, 1, 2))
+    assert sorted(res.limited_levels) == [0, 1, 2]
     np.testing.assert_array_equal(res.warp, start(c))
     # level 2 absorbs the 6 px (1.5 px there) with a limit of 2; finer levels refine it
     ok = track_affine(T, pyr, start(c), step_limit_px=2.0)
     assert ok.ok and corner_error(ok.warp, true_warp(M, c), 15) < 0.05  # px
+
+
+def _relief_pair(kappa: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A second image whose patch around ``c`` moved by ``t`` plus a non-affine field.
+
+    ``first(y) = second(y + t + d(y - c))`` with ``d(x) = kappa (0, |x|^2)`` (a bowl: what a
+    patch's relief does between two views): the template at ``c`` of ``first`` is found at
+    ``c + t + x + d(x)`` of ``second``, and ``d(0) = 0``.
+    """
+    rng = np.random.default_rng(12)
+    second = noisy(texture(), rng)
+    c = np.array([250.3, 249.6])
+    t = np.array([3.2, -1.7])
+    H, W = second.shape
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
+    r2 = (xx - c[0]) ** 2 + (yy - c[1]) ** 2
+    mx = (xx + t[0]).astype(np.float32)
+    my = (yy + t[1] + kappa * r2).astype(np.float32)
+    first = cv2.remap(second, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+    return first, second, c, t
+
+
+def test_offsets_follow_a_non_affine_motion():
+    """The relief's offsets remove the bias a non-affine motion gives a translation-only fit."""
+    kappa = 0.01
+    first, second, c, t = _relief_pair(kappa)
+    T = make_template(first, c, 6, levels=1)
+    pyr, _ = build_pyramid(second, 1)
+    lv = T._levels[0]
+    x = np.stack([lv.grid_u, lv.grid_v], axis=-1).astype(np.float64)
+    d = np.stack([np.zeros(len(x)), kappa * (x**2).sum(axis=1)], axis=-1)
+    w0 = start(c + t)
+    plain = track_affine(T, pyr, w0, affine=False, step_limit_px=2.0)
+    followed = track_affine(T, pyr, w0, affine=False, step_limit_px=2.0, offsets=d)
+    assert plain.ok and followed.ok
+    # The bowl's mean over the 13x13 template is 0.28 px: the plain fit lands about there.
+    assert 0.15 < float(plain.pixel[1] - (c + t)[1]) < 0.45
+    assert float(np.hypot(*(followed.pixel - (c + t)))) < 0.05  # px
+    assert followed.zncc > plain.zncc
+    with pytest.raises(ShapeError, match="offsets"):
+        track_affine(T, pyr, w0, offsets=d[:-1])
+
+
+def test_template_without_pixels():
+    tex = texture()
+    T = make_template(tex, np.array([200.0, 200.0]), 6, levels=2)
+    n = T._levels[0].valid.size
+    drop = np.zeros(n, dtype=bool)
+    drop[: n // 4] = True
+    fewer = T.without(drop)
+    assert fewer.levels == 1 and fewer.usable == (True,)
+    assert int(fewer.valid(0).sum()) == int(T.valid(0).sum()) - n // 4
+    assert not T.without(np.arange(n) < 0.6 * n).usable[0]  # under half the pixels left
+    pyr, _ = build_pyramid(tex, 1)
+    assert track_affine(fewer, pyr, start(np.array([200.4, 199.7]))).ok
+    with pytest.raises(ShapeError, match="drop"):
+        T.without(drop[:-1])
 
 
 def test_failures_are_values():

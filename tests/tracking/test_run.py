@@ -170,6 +170,61 @@ def test_3d_check_rejects_a_wrong_match(clear: Traverse, monkeypatch: pytest.Mon
     assert {r.frame: r for r in results}[2].status == "tracked"
 
 
+def test_relief_under_the_fine_template_matches_the_truth(clear: Traverse) -> None:
+    """The stereo relief of a 13x13 patch at the target against the range maps."""
+    import cv2
+
+    from rovertrack.calib.stereo import rectify_pair
+    from rovertrack.geometry import apply, invert
+    from rovertrack.tracking.view import StereoInputs, StereoView
+
+    caps = [c for c in clear.captures if c.camera == "mast_left"]
+    checked = 0
+    for cap in (caps[0], caps[-1]):
+        right = clear.capture(cap.frame, "mast_right")
+        lm, rm = clear.camera_model(cap, "rover"), clear.camera_model(right, "rover")
+        inputs = StereoInputs(lm, rm, clear.image(right), rectify_pair(lm, rm))
+
+        def given(inputs: StereoInputs = inputs) -> tuple[StereoInputs, float]:
+            return inputs, 0.0
+
+        view = StereoView(clear, cap, clear.image(cap), given)
+        t = np.asarray(cap.target_pixel_true)
+        o = np.arange(-6, 7, dtype=np.float64)
+        gu, gv = np.meshgrid(o, o)
+        px = np.vstack([t + np.stack([gu.ravel(), gv.ravel()], -1), t])
+        P = view.surface(px)
+        assert P is not None and np.all(np.isfinite(P[-1]))
+        # The truth: the range map along the true rays, in the estimated world frame.
+        depth = clear.depth(cap)
+        assert depth is not None
+        mt = clear.camera_model(cap, "world", which="true")
+        R = cv2.remap(depth.astype(np.float32), px[:, :1].astype(np.float32).T,
+                      px[:, 1:].astype(np.float32).T, cv2.INTER_LINEAR).ravel()  # fmt: skip
+        ray_o, ray_d = mt.unproject(px)
+        true_world = ray_o + R[:, None] * ray_d
+        assert cap.T_world_from_rover_true is not None
+        est_from_true = cap.T_world_from_rover_est @ invert(cap.T_world_from_rover_true)
+        truth = apply(est_from_true, true_world)
+        centre = np.asarray(view.project(P[-1:]))[0]
+        ok = np.all(np.isfinite(P), axis=1)
+        assert ok.mean() > 0.8
+        C = mt.unproject([(mt.width - 1) / 2.0, (mt.height - 1) / 2.0])[0]
+        C = apply(est_from_true, C)
+        r_est = np.linalg.norm(P[ok] - C, axis=1)
+        r_true = np.linalg.norm(truth[ok] - C, axis=1)
+        rng_m = float(r_true[-1])
+        # The centre within 0.5 % of its range; the relief within the template follows the
+        # truth (correlated, and its error well under the relief itself).
+        assert abs(r_est[-1] - r_true[-1]) < 0.005 * rng_m, (cap.frame, r_est[-1], r_true[-1])
+        rel_est, rel_true = r_est - r_est[-1], r_true - r_true[-1]
+        assert np.corrcoef(rel_est, rel_true)[0, 1] > 0.8, cap.frame
+        assert np.std(rel_est - rel_true) < 0.6 * np.std(rel_true), cap.frame
+        assert np.hypot(*(centre - t)) < 3.0  # the estimated pose is close to the truth here
+        checked += 1
+    assert checked == 2
+
+
 def test_baseline_names_are_looked_up() -> None:
     assert isinstance(run_module.make_method("rovertrack", PARAMS), Tracker)
     with pytest.raises(ConfigError, match=r"unknown tracking method 'nosuch'.*rovertrack"):

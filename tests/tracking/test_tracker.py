@@ -118,19 +118,28 @@ def test_expected_scale_is_needed_for_large_scale_steps(base: NDArray[np.float32
     assert r.status == "tracked" and float(np.hypot(*(r.pixel - TARGETS[4]))) < 0.1
 
 
-def test_half_saturated_template_is_still_tracked(
-    tracker: Tracker, base: NDArray[np.float32]
-) -> None:
-    img = frame(base, 1)
-    u, v = (round(x) for x in TARGETS[1])
-    h = max(TrackerParams().lk_template_half_px)
-    # The left half of the largest template, clipped, but for the two columns next to the
-    # centre: LK needs half of a template's samples valid, and a (bicubic) sample next to an
-    # invalid pixel is invalid too.
-    img[v - h : v + h + 1, u - h : u - 2] = 1.0
-    r = tracker.update(img, prediction(1), frame=1, camera="cam")
-    assert r.status == "tracked", r.reason
-    assert float(np.hypot(*(r.pixel - TARGETS[1]))) < 0.1
+def test_half_saturated_template_is_still_tracked() -> None:
+    """Half of the largest template clipped: the saturated pixels are left out, not matched.
+
+    On 8 random textures: all tracked, median error under 0.1 px, none over 0.2 px (what is
+    left of the templates, half their pixels, matches less precisely than the whole).
+    """
+    errors = []
+    for seed in range(7, 15):
+        base = texture(np.random.default_rng(seed))
+        t = Tracker(TrackerParams())
+        t.start(base, P0)
+        img = frame(base, 1)
+        u, v = (round(x) for x in TARGETS[1])
+        h = max(TrackerParams().lk_template_half_px)
+        # The left half of the largest template, clipped, but for the two columns next to the
+        # centre: LK needs half of a template's samples valid, and a (bicubic) sample next to
+        # an invalid pixel is invalid too.
+        img[v - h : v + h + 1, u - h : u - 2] = 1.0
+        r = t.update(img, prediction(1), frame=1, camera="cam")
+        assert r.status == "tracked", (seed, r.reason)
+        errors.append(float(np.hypot(*(r.pixel - TARGETS[1]))))
+    assert float(np.median(errors)) < 0.1 and max(errors) < 0.2, errors
 
 
 def test_masked_pixels_are_ignored(tracker: Tracker, base: NDArray[np.float32]) -> None:

@@ -1,0 +1,218 @@
+"""The tracker's last stage: a small template, translation only, through the patch's relief.
+
+Why. A template cut at the target and matched into the next image lands where its texture's
+average motion goes. A rock's patch is not flat, and as the camera approaches it looks down at
+it more steeply: the nearer and farther parts of the patch move apart (parallax) and no affine
+warp follows them. On the simulated approaches a template cut at the TRUE pixel and matched
+with the true warp ends 0.1-1 px m off per stop (px times range: the same error in metres on
+the rock), with the same sign at every stop for one rock, growing with the template's size;
+each re-anchor keeps it, and ~10 re-anchors over 10 m left the last images 1.5-3 px off.
+
+What. After the pyramidal affine Lucas-Kanade of the large templates (which find the target
+robustly, with its context), :func:`refine` matches one small template
+(``lk_fine_half_px``, level 0 only, translation only, its own step limit
+``lk_fine_step_px``) from their answer and takes its translation:
+
+* it is cut with the large templates (at the designation and at every re-anchor); its linear
+  part is the large templates' answer, or the patch's own linear map when its relief is known;
+* when the runner gives the view's geometry (:class:`ViewGeometry`: the current camera's
+  projection, and the 3D points of pixels of the image the template is cut from, from its
+  stereo pair: :func:`~rovertrack.tracking.relief.patch_points`), each template pixel is
+  matched where its own 3D point projects: the warp is ``A x + t + o(x)`` with ``o`` the
+  non-affine part of the predicted motion (:func:`~rovertrack.tracking.relief.parallax_offsets`),
+  ``t`` the target's pixel. Pixels of another surface (the ground behind a rim) are left out;
+* a refinement that fails (step limit, low ZNCC, too few pixels) keeps the large templates'
+  answer.
+
+With the relief the tracker also predicts the large templates' warp from the patch's linear
+map (:func:`predicted_linear`) when it agrees with the plane-facing prediction within
+``_MAX_DEVIATION`` (the foreshortening a steeper view gives a tilted surface, which the
+plane-facing prediction misses and the step limit then refuses at the last stops).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rovertrack.calib.base import FloatArray
+from rovertrack.tracking.relief import parallax_offsets
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from rovertrack.tracking.lk_template import AffineTemplate
+    from rovertrack.tracking.params import TrackerParams
+
+__all__ = [
+    "FineTemplate",
+    "ViewGeometry",
+    "agrees",
+    "cut",
+    "motion",
+    "predicted_linear",
+    "refine",
+]
+
+# Relative differences (Frobenius) between the patch's linear map and the plane-facing
+# prediction (the simulated 1024x1024 approaches: median 0.013, 99th percentile 0.08; the
+# 256x256 images of the tests, whose template covers 4x more of the rock: 0.04-0.18): below
+# the first the patch's is tried first, below the second it is the second guess.
+_AGREE = 0.1
+_MAX_DEVIATION = 0.25
+# Convergence of the refinement, pixels.
+_EPS_PX = 0.01
+
+
+class ViewGeometry(Protocol):
+    """The geometry of one image, as the runner knows it (estimated poses and joints)."""
+
+    def project(self, points: FloatArray) -> FloatArray:
+        """Pixels (N, 2) of world points (N, 3) in this image (NaN where they do not project)."""
+        ...
+
+    def surface(self, pixels: FloatArray) -> FloatArray | None:
+        """World points (N, 3) seen at pixels (N, 2) of this image, NaN where unknown.
+
+        None when nothing is known (no stereo partner, no match).
+        """
+        ...
+
+
+@dataclass(frozen=True, eq=False)
+class FineTemplate:
+    """The small template and what it needs.
+
+    Attributes
+    ----------
+    template : AffineTemplate
+        Level 0 only.
+    pixel : (2,) ndarray
+        Where it was cut (level-0 pixel of its image; the large templates' anchor).
+    points : (N + 1, 3) ndarray or None
+        World points of its pixels (its grid, then its centre), NaN where unknown.
+    """
+
+    template: AffineTemplate
+    pixel: FloatArray
+    points: FloatArray | None = None
+
+    @property
+    def grid(self) -> FloatArray:
+        """The template's pixel offsets from its centre (N, 2), level-0 pixels."""
+        lv = self.template._levels[0]
+        return np.stack([lv.grid_u, lv.grid_v], axis=-1).astype(np.float64)
+
+
+def cut(
+    template: AffineTemplate | None,
+    pixel: ArrayLike,
+    geometry: ViewGeometry | None,
+    timings: dict[str, float] | None = None,
+) -> FineTemplate | None:
+    """A new fine template cut at ``pixel``, its relief measured when ``geometry`` is given."""
+    import time
+
+    if template is None:
+        return None
+    c = np.asarray(pixel, dtype=np.float64)
+    fine = FineTemplate(template, c.copy())
+    if geometry is None:
+        return fine
+    t0 = time.perf_counter()
+    P = geometry.surface(np.vstack([c + fine.grid, c]))
+    if timings is not None:
+        # Reading the partner image and rectifying the pair are the runner's (shared with the
+        # 3D check of the same image), not the tracker's: "stereo_inputs", which the metrics
+        # leave out of the tracker's time as they do the 3D check.
+        shared = float(getattr(geometry, "io_ms", 0.0))
+        ms = 1e3 * (time.perf_counter() - t0) - shared
+        timings["relief"] = timings.get("relief", 0.0) + ms
+        timings["stereo_inputs"] = timings.get("stereo_inputs", 0.0) + shared
+    if P is None:
+        return fine
+    P = np.asarray(P, dtype=np.float64)
+    if P.shape != (len(fine.grid) + 1, 3) or not np.all(np.isfinite(P[-1])):
+        return fine
+    return FineTemplate(template, fine.pixel, P)
+
+
+def motion(
+    fine: FineTemplate | None, geometry: ViewGeometry | None
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]] | None:
+    """The relief's predicted motion into this image: (offsets (N, 2), J (2, 2), known (N,))."""
+    if fine is None or fine.points is None or geometry is None:
+        return None
+    P = fine.points
+    known = np.all(np.isfinite(P), axis=1)
+    F = np.full((len(P), 2), np.nan)
+    F[known] = np.asarray(geometry.project(P[known]), dtype=np.float64)
+    known &= np.all(np.isfinite(F), axis=1)
+    grid_known = known[:-1]
+    if not known[-1] or int(grid_known.sum()) < 10:
+        return None
+    got = parallax_offsets(fine.grid[grid_known], np.vstack([F[:-1][grid_known], F[-1]]))
+    if got is None:
+        return None
+    offsets = np.zeros((len(grid_known), 2))
+    offsets[grid_known] = got[0]
+    return offsets, got[1], grid_known
+
+
+def predicted_linear(
+    fine: FineTemplate | None, moved: Any, A_pred: FloatArray
+) -> FloatArray | None:
+    """The large templates' linear map from the patch's, when it agrees with ``A_pred``."""
+    if fine is None or moved is None:
+        return None
+    Aj = np.asarray(moved[1], dtype=np.float64)
+    deviation = float(np.linalg.norm(Aj - A_pred) / np.linalg.norm(A_pred))
+    if not (math.isfinite(deviation) and deviation < _MAX_DEVIATION) or not np.linalg.det(Aj) > 0:
+        return None
+    return Aj
+
+
+def agrees(A: FloatArray, B: FloatArray) -> bool:
+    """Whether two linear maps differ by less than ``_AGREE`` (relative, Frobenius)."""
+    return float(np.linalg.norm(A - B) / np.linalg.norm(B)) < _AGREE
+
+
+def refine(
+    fine: FineTemplate | None,
+    pyr: Sequence[NDArray[np.float32]],
+    masks: Sequence[NDArray[np.bool_]] | None,
+    W: FloatArray,
+    params: TrackerParams,
+    moved: tuple[FloatArray, FloatArray, NDArray[np.bool_]] | None,
+) -> tuple[FloatArray, bool]:
+    """``W`` with the fine template's translation, and whether it refined (else ``W``)."""
+    from rovertrack.tracking.lk import track_affine
+
+    if fine is None:
+        return W, False
+    template, offsets = fine.template, None
+    A0 = W[:, :2]
+    if moved is not None:
+        offsets, A0, known = moved
+        if not known.all():
+            template = template.without(~known)
+    res = track_affine(
+        template,
+        pyr[:1],
+        np.hstack([A0, W[:, 2:]]),
+        masks=None if masks is None else masks[:1],
+        max_iterations=params.lk_max_iterations,
+        eps_px=_EPS_PX,
+        step_limit_px=params.lk_fine_step_px,
+        affine=False,
+        offsets=offsets,
+    )
+    if res.status != "ok" or not float(res.zncc) >= params.lk_fine_min_zncc:
+        return W, False
+    out = np.array(W, dtype=np.float64)
+    out[:, 2] = np.asarray(res.warp)[:, 2]
+    return out, True

@@ -1,0 +1,115 @@
+"""Tests of rovertrack.tracking.relief (the parallax model) and rovertrack.tracking.fine."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rovertrack.tracking.fine import FineTemplate, agrees, cut, motion, predicted_linear
+from rovertrack.tracking.lk import make_template
+from rovertrack.tracking.relief import parallax_offsets
+
+
+def _grid(h: int = 6) -> np.ndarray:
+    o = np.arange(-h, h + 1, dtype=np.float64)
+    u, v = np.meshgrid(o + 0.3, o - 0.2)
+    return np.stack([u.ravel(), v.ravel()], axis=-1)
+
+
+def test_parallax_offsets_of_an_affine_motion_are_zero():
+    x = _grid()
+    J = np.array([[1.2, 0.1], [-0.05, 1.1]])
+    c = np.array([400.0, 300.0])
+    F = np.vstack([c + x @ J.T, c])
+    got = parallax_offsets(x, F)
+    assert got is not None
+    offsets, J_fit = got
+    np.testing.assert_allclose(offsets, 0.0, atol=1e-9)
+    np.testing.assert_allclose(J_fit, J, atol=1e-12)
+
+
+def test_parallax_offsets_rebuild_the_motion_from_the_centre():
+    """``F(x) = F(centre) + J x + o(x)`` exactly, whatever the motion."""
+    x = _grid()
+    rng = np.random.default_rng(3)
+    c = np.array([123.4, 56.7])
+    F_grid = (
+        c + x @ np.array([[0.9, 0.2], [0.0, 1.3]]).T + 0.01 * (x**2) + rng.normal(0, 0.05, x.shape)
+    )
+    F = np.vstack([F_grid, c + np.array([0.02, -0.03])])
+    got = parallax_offsets(x, F)
+    assert got is not None
+    offsets, J = got
+    np.testing.assert_allclose(F[-1] + x @ J.T + offsets, F_grid, atol=1e-9)
+    assert parallax_offsets(x, F[:-1]) is None  # no centre
+    F[3] = np.nan
+    assert parallax_offsets(x, F) is None
+
+
+class _Plane:
+    """A camera looking down -z at the plane z = 0 from height ``h``: pixels = f (X, Y) / h."""
+
+    def __init__(self, h: float, f: float = 500.0, c: tuple[float, float] = (100.0, 100.0)):
+        self.h, self.f, self.c = h, f, np.asarray(c)
+        self.io_ms = 0.0
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        P = np.asarray(points, dtype=np.float64)
+        return self.c + self.f * P[:, :2] / (self.h - P[:, 2:3])
+
+    def surface(self, pixels: np.ndarray) -> np.ndarray:
+        xy = (np.asarray(pixels) - self.c) * self.h / self.f
+        return np.column_stack([xy, np.zeros(len(xy))])
+
+
+def test_fine_template_follows_the_geometry():
+    """Cut under one view, predicted into a nearer one: a pure scale, no parallax."""
+    rng = np.random.default_rng(0)
+    img = rng.random((200, 200)).astype(np.float32)
+    c = np.array([100.0, 100.0])
+    T = make_template(img, c, 6, levels=1)
+    far, near = _Plane(2.0), _Plane(1.6)
+    fine = cut(T, c, far)
+    assert isinstance(fine, FineTemplate) and fine.points is not None
+    assert fine.points.shape == (len(fine.grid) + 1, 3)
+    got = motion(fine, near)
+    assert got is not None
+    offsets, J, known = got
+    assert known.all()
+    np.testing.assert_allclose(J, 1.25 * np.eye(2), atol=1e-9)
+    np.testing.assert_allclose(offsets, 0.0, atol=1e-9)
+    assert predicted_linear(fine, got, 1.2 * np.eye(2)) is not None
+    assert predicted_linear(fine, got, 2.0 * np.eye(2)) is None  # disagrees too much
+    assert agrees(J, 1.2 * np.eye(2)) and not agrees(J, 1.5 * np.eye(2))
+    # Without geometry: a template without relief, and no motion to predict.
+    bare = cut(T, c, None)
+    assert bare is not None and bare.points is None and motion(bare, near) is None
+
+
+def test_fine_template_without_a_surface():
+    class _NoStereo(_Plane):
+        def surface(self, pixels: np.ndarray) -> None:  # type: ignore[override]
+            return None
+
+    rng = np.random.default_rng(1)
+    img = rng.random((200, 200)).astype(np.float32)
+    T = make_template(img, np.array([100.0, 100.0]), 6, levels=1)
+    fine = cut(T, np.array([100.0, 100.0]), _NoStereo(2.0))
+    assert fine is not None and fine.points is None
+
+
+@pytest.mark.parametrize("bad", ["nan_centre", "shape"])
+def test_fine_template_ignores_a_bad_surface(bad: str):
+    class _Bad(_Plane):
+        def surface(self, pixels: np.ndarray) -> np.ndarray:
+            P = super().surface(pixels)
+            if bad == "nan_centre":
+                P[-1] = np.nan
+                return P
+            return P[:-1]
+
+    rng = np.random.default_rng(2)
+    img = rng.random((200, 200)).astype(np.float32)
+    T = make_template(img, np.array([100.0, 100.0]), 6, levels=1)
+    fine = cut(T, np.array([100.0, 100.0]), _Bad(2.0))
+    assert fine is not None and fine.points is None
