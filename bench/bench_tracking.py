@@ -34,7 +34,21 @@ import _sections  # noqa: E402
 import _traverses  # noqa: E402
 
 SECTION = "tracking"
-DEFAULT_METHODS = ("rovertrack", "ncc_magnify", "csrt", "kcf", "mosse", "medianflow", "ecc_affine")
+#: Ablations of our tracker: a name for the table -> parameters changed from the defaults.
+VARIANTS: dict[str, dict[str, Any]] = {
+    "rovertrack-no-relief": {"lk_relief": False},
+    "rovertrack-no-fine": {"lk_fine_half_px": 0, "lk_relief": False},
+}
+DEFAULT_METHODS = (
+    "rovertrack",
+    *VARIANTS,
+    "ncc_magnify",
+    "csrt",
+    "kcf",
+    "mosse",
+    "medianflow",
+    "ecc_affine",
+)
 
 
 def _job(args: tuple[str, str]) -> dict[str, Any]:
@@ -43,13 +57,18 @@ def _job(args: tuple[str, str]) -> dict[str, Any]:
     cv2.setNumThreads(1)
     from rovertrack.datasets import open_traverse
     from rovertrack.evaluation.metrics import image_errors, summarize
+    from rovertrack.tracking.params import TrackerParams
     from rovertrack.tracking.run import track_traverse
 
     name, method = args
     path = _traverses.ensure(name)
     t0 = time.perf_counter()
     with open_traverse(path) as tr:
-        results = track_traverse(tr, method=method)
+        if method in VARIANTS:
+            params = TrackerParams().updated(VARIANTS[method], "bench")
+            results = track_traverse(tr, method="rovertrack", params=params)
+        else:
+            results = track_traverse(tr, method=method)
         rows = image_errors(tr, results)
     return {
         "traverse": name,
@@ -57,6 +76,8 @@ def _job(args: tuple[str, str]) -> dict[str, Any]:
         "rows": rows,
         "summary": summarize(rows),
         "seconds": time.perf_counter() - t0,
+        "relief_ms": [r.timings_ms["relief"] for r in results if "relief" in r.timings_ms],
+        "update_ms": [row["time_ms"] for row in rows if math.isfinite(row["time_ms"])],
     }
 
 
@@ -140,14 +161,29 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
                 f"{_fmt(s['body']['median'])} | {s['flagged']} | {s['unflagged']} | {occ} | "
                 f"{reacq} |"
             )
+    ours = [j for j in jobs if j["method"] == "rovertrack" and j["traverse"] in _traverses.SEEDS]
+    relief = [x for j in ours for x in j["relief_ms"]]
+    updates = [x for j in ours for x in j["update_ms"]]
+    if relief and updates:
+        lines += [
+            "",
+            f"rovertrack's time per update: median {statistics.median(updates):.1f} ms, mean "
+            f"{statistics.fmean(updates):.1f} ms; the relief under a new fine template (at the "
+            f"designation and at each re-anchor, {len(relief)} of {len(updates)} updates) takes "
+            f"{statistics.median(relief):.0f} ms median of it (the centre's stereo match and the "
+            "per-pixel disparities; the pair's rectification is the runner's, which the 3D "
+            "check of the same image then finds made).",
+        ]
     lines += [
         "",
         "Targets (issue 5): mast per-image median < 0.3 px (published: < 1 px frame to frame), "
         "final < 1 px (published: several px), body < 1 px; no unflagged failure; our tracker "
         "under 5 ms per update on one core, faster than CSRT and more accurate than every "
-        "baseline. Time per update is the tracker's own (pyramid, NCC, LK or the baseline's "
-        "update) on one core; the prediction (~3 ms) and the 3D check (a stereo match of the "
-        "answer, rectification included) are the runner's and the same for every method. "
+        "baseline. Time per update is the tracker's own (pyramid, NCC, LK, the fine stage and "
+        "its relief, or the baseline's update) on one core, image reading excluded; the "
+        "ablations turn the relief, then the fine stage off. The prediction (~3 ms) and the "
+        "3D check (a stereo match of the answer, rectification included) are the runner's "
+        "and the same for every method. "
         "Baselines' answers are not 3D-checked (they have no failure signal) but move their "
         "3D target, as on a rover, so their later predictions follow their own errors.",
     ]
