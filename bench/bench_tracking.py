@@ -93,6 +93,8 @@ def _pooled(jobs: list[dict[str, Any]]) -> dict[str, Any]:
     finals = [j["summary"]["final_mast_error_px"] for j in jobs]
     s["final_median"] = statistics.median([f for f in finals if math.isfinite(f)] or [math.nan])
     s["final_max"] = max([f for f in finals if math.isfinite(f)] or [math.nan])
+    s["final_under_1"] = sum(1 for f in finals if f < 1.0)
+    s["final_n"] = len(finals)
     return s
 
 
@@ -106,7 +108,8 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
         f"**Demo + 10 seeds, default drift** ({len(_traverses.SEEDS)} traverses, 1024x1024). "
         "Errors in px against the true target pixel; mast = every mast image after the "
         "designation; final = the last mast image of the approach (median / worst over the "
-        "traverses); body = hazard cameras from the handoff on. Errors are over the images a "
+        "traverses, and on how many it is under 1 px); body = hazard cameras from the handoff "
+        "on. Errors are over the images a "
         "method answered (tracked or fallback); answered = the share of images not lost (a "
         "method lost early has few, easy answers: read its errors with that column).",
         "",
@@ -123,7 +126,8 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
         answered = 1.0 - s["status"]["lost"] / max(s["images"], 1)
         lines.append(
             f"| {m} | {100 * answered:.0f} % | {_fmt(s['mast']['median'])} | "
-            f"{_fmt(s['mast']['p95'])} | {_fmt(s['final_median'])} / {_fmt(s['final_max'])} | "
+            f"{_fmt(s['mast']['p95'])} | {_fmt(s['final_median'])} / {_fmt(s['final_max'])} "
+            f"({s['final_under_1']}/{s['final_n']} < 1) | "
             f"{_fmt(s['body']['median'])} | {_fmt(s['body']['p95'])} | {s['failures']} | "
             f"{s['flagged']} | {s['unflagged']} | {_fmt(s['time_ms'], 1)} | "
             f"{_fmt(s['check_ms'], 0)} |"

@@ -89,12 +89,13 @@ level) is retried at level 0 alone from the NCC answer.
 Speed
 -----
 Only a crop of each image around the search window (plus the templates' reach) is normalised
-and filtered into a pyramid, never the whole image. On the benchmark (1024x1024, one core)
-an update takes 5.4-5.9 ms median (normalisation and pyramid ~0.9, NCC ~0.6, Lucas-Kanade
-with the fine stage ~2.5 ms), 4.0-4.5 ms without the fine stage; the relief under a new fine
-template, at the designation and at re-anchors (~40 % of the updates), adds ~11 ms median to
-those (the centre's stereo match and the per-pixel disparities; the partner image and the
-rectified pair are the runner's, shared with its 3D check, which is not counted either).
+and filtered into a pyramid, never the whole image. On the benchmark (1024x1024, one core) an
+update takes 5.1-5.9 ms median over four runs (normalisation and pyramid ~0.9, NCC ~0.6,
+Lucas-Kanade with the fine stage ~2.5 ms), 4.0-4.5 ms without the fine stage; the relief under
+a new fine template, at the designation and at re-anchors (~40 % of the updates), adds ~10 ms
+median to those (the centre's stereo match and the per-pixel disparities; the partner image
+and the rectified pair are the runner's, shared with its 3D check, which is not counted
+either).
 """
 
 from __future__ import annotations
