@@ -12,7 +12,7 @@ from pathlib import Path
 from rovertrack.sim.config import load_config
 from rovertrack.sim.scenario import made_with, simulate
 
-__all__ = ["ROBUSTNESS", "ROOT", "SEEDS", "ensure"]
+__all__ = ["HELD_OUT", "ROBUSTNESS", "ROOT", "SEEDS", "ensure"]
 
 ROOT = Path("out/bench/traverses")
 
@@ -28,9 +28,16 @@ ROBUSTNESS: dict[str, list[str]] = {
 }
 
 
+#: Traverses no default was chosen on: six more seeds, and the moving sun on three of them.
+HELD_OUT: dict[str, list[str]] = {f"seed{k:02d}": [f"seed={k}"] for k in range(11, 17)} | {
+    f"sun{k:02d}": [f"seed={k}", "scenario.sun_azimuth_step_rad=0.349"] for k in (1, 2, 3)
+}
+
+
 def ensure(name: str, *, preset: str = "demo", root: Path = ROOT) -> Path:
-    """The traverse of scenario ``name`` (a key of SEEDS or ROBUSTNESS), simulated if needed."""
-    overrides = {**SEEDS, **ROBUSTNESS}[name]
+    """The traverse of scenario ``name`` (a key of SEEDS, ROBUSTNESS or HELD_OUT), simulated
+    if needed."""
+    overrides = {**SEEDS, **ROBUSTNESS, **HELD_OUT}[name]
     seeds = [int(o.split("=", 1)[1]) for o in overrides if o.startswith("seed=")]
     rest = [o for o in overrides if not o.startswith("seed=")]
     cfg = load_config(preset, overrides=rest, seed=seeds[0] if seeds else None)
@@ -44,5 +51,5 @@ def ensure(name: str, *, preset: str = "demo", root: Path = ROOT) -> Path:
 if __name__ == "__main__":  # make them all: python bench/_traverses.py
     import sys
 
-    for n in [*SEEDS, *ROBUSTNESS]:
+    for n in [*SEEDS, *ROBUSTNESS, *HELD_OUT]:
         print(n, ensure(n), file=sys.stderr, flush=True)

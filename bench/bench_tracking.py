@@ -2,7 +2,9 @@
 
 Traverses (bench/_traverses.py, simulated once into out/bench/traverses/): the demo and ten more
 seeds with the default drift, and the issue's robustness scenarios (target occluded at one stop,
-sun moving 20 deg between stops, 1 m steps, doubled drift). Every method is run by
+sun moving 20 deg between stops, 1 m steps, doubled drift); then, for our tracker and its
+ablations only, held-out traverses no default was chosen on (six more seeds, the moving sun
+on three of them). Every method is run by
 :func:`rovertrack.tracking.run.track_traverse` with the same predictions; jobs (traverse x
 method) run in parallel processes, one core each. Errors are against the true target pixel
 (:mod:`rovertrack.evaluation.metrics`); a failure is an image whose answer is > 5 px off (or
@@ -10,7 +12,7 @@ missing) while the target is visible; "unflagged" failures are those the method 
 
 Usage::
 
-    .venv/bin/python bench/bench_tracking.py [--methods a,b] [--jobs 2] \\
+    .venv/bin/python bench/bench_tracking.py [--methods a,b] [--jobs 2] [--no-held-out] \\
         [--output docs/benchmarks.md]
 """
 
@@ -132,6 +134,31 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
             f"{s['flagged']} | {s['unflagged']} | {_fmt(s['time_ms'], 1)} | "
             f"{_fmt(s['check_ms'], 0)} |"
         )
+    held = [n for n in _traverses.HELD_OUT if any(j["traverse"] == n for j in jobs)]
+    if held:
+        lines += [
+            "",
+            f"**Held out** ({len(held)} traverses no default was chosen on: "
+            f"{', '.join(held)}; the sun ones move it 20 deg between stops), our tracker and "
+            "its ablations.",
+            "",
+            "| method | answered | mast median | mast p95 | final median / max | body median | "
+            "failures (> 5 px) | flagged | unflagged | lost |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        ]
+        for m in methods:
+            sel = [j for j in jobs if j["method"] == m and j["traverse"] in held]
+            if not sel:
+                continue
+            s = _pooled(sel)
+            answered = 1.0 - s["status"]["lost"] / max(s["images"], 1)
+            lines.append(
+                f"| {m} | {100 * answered:.0f} % | {_fmt(s['mast']['median'])} | "
+                f"{_fmt(s['mast']['p95'])} | {_fmt(s['final_median'])} / "
+                f"{_fmt(s['final_max'])} ({s['final_under_1']}/{s['final_n']} < 1) | "
+                f"{_fmt(s['body']['median'])} | {s['failures']} | {s['flagged']} | "
+                f"{s['unflagged']} | {s['status']['lost']} |"
+            )
     lines += [
         "",
         "**Robustness scenarios** (demo seed): per scenario and method, mast median / p95 error "
@@ -201,6 +228,12 @@ def main(argv: list[str] | None = None) -> int:
         "--traverses", default=",".join([*_traverses.SEEDS, *_traverses.ROBUSTNESS])
     )
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument(
+        "--no-held-out",
+        dest="held_out",
+        action="store_false",
+        help="skip the held-out traverses (our tracker and its ablations only)",
+    )
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args(argv)
     methods = [m for m in args.methods.split(",") if m]
@@ -209,6 +242,11 @@ def main(argv: list[str] | None = None) -> int:
         _traverses.ensure(n)
     t0 = time.perf_counter()
     work = [(n, m) for n in names for m in methods]
+    if args.held_out:
+        ours = [m for m in methods if m == "rovertrack" or m in VARIANTS]
+        work += [(n, m) for n in _traverses.HELD_OUT for m in ours]
+        for n in _traverses.HELD_OUT:
+            _traverses.ensure(n)
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         jobs = list(pool.map(_job, work))
     for j in jobs:

@@ -90,8 +90,9 @@ Speed
 -----
 Only a crop of each image around the search window (plus the templates' reach) is normalised
 and filtered into a pyramid, never the whole image. On the benchmark (1024x1024, one core) an
-update takes 5.1-5.9 ms median over four runs (normalisation and pyramid ~0.9, NCC ~0.6,
-Lucas-Kanade with the fine stage ~2.5 ms), 4.0-4.5 ms without the fine stage; the relief under
+update takes 5.1-7.8 ms median over six runs on this shared machine, 1.3-1.4 times the update
+without the fine stage (normalisation and pyramid ~0.9, NCC ~0.6, Lucas-Kanade with the fine
+stage ~2.5 ms in a quiet run); the relief under
 a new fine template, at the designation and at re-anchors (~40 % of the updates), adds ~10 ms
 median to those (the centre's stereo match and the per-pixel disparities; the partner image
 and the rectified pair are the runner's, shared with its 3D check, which is not counted
