@@ -10,7 +10,9 @@ and then, for every new image and the prediction of the target's pixel there
    ``[min_search_half_px, max_search_half_px]``;
 2. **coarse search**: the large template (rock and context, ``ncc_template_half_px``), resampled
    from the anchor image through the current affine estimate (so it has the target's present
-   scale and shear), is searched by masked NCC at pyramid level ``ncc_level`` over the window;
+   scale and shear), is searched by masked NCC at pyramid level ``ncc_level`` over the window
+   (when it fails and the relief under the fine template gives another linear map, again
+   through that one);
 3. **refinement**: pyramidal inverse-compositional affine Lucas-Kanade
    (:func:`~rovertrack.tracking.lk.track_affine`) from the NCC answer, once per template size of
    ``lk_template_half_px``, each against its ORIGINAL template, with the per-level step limit;
@@ -90,7 +92,7 @@ Speed
 -----
 Only a crop of each image around the search window (plus the templates' reach) is normalised
 and filtered into a pyramid, never the whole image. On the benchmark (1024x1024, one core) an
-update takes 5.1-7.8 ms median over six runs on this shared machine, 1.3-1.4 times the update
+update takes 5.1-7.8 ms median over seven runs on this shared machine, 1.3-1.7 times the update
 without the fine stage (normalisation and pyramid ~0.9, NCC ~0.6, Lucas-Kanade with the fine
 stage ~2.5 ms in a quiet run); the relief under
 a new fine template, at the designation and at re-anchors (~40 % of the updates), adds ~10 ms
@@ -537,20 +539,29 @@ class Tracker:
 
         t = time.perf_counter()
         L = p.ncc_level
-        if state.ncc is not None and state.ncc_warp is not None:
-            tpl, tmask = ncc_template(state.ncc, A_pred @ np.linalg.inv(state.ncc_warp), p)
-        else:
-            tpl, tmask = ncc_template(state.anchor, A_pred, p)
-        match = ncc_search(
-            crop.lk_images[L],
-            tpl,
-            to_level(prediction.pixel - origin, L),
-            (half[0] / 2**L, half[1] / 2**L),
-            image_mask=masks[L],
-            template_mask=tmask,
-            min_score=p.ncc_min_score,
-            ambiguity_margin=p.ncc_ambiguity_margin,
-        )
+
+        def coarse(A: FloatArray) -> Any:
+            if state.ncc is not None and state.ncc_warp is not None:
+                tpl, tmask = ncc_template(state.ncc, A @ np.linalg.inv(state.ncc_warp), p)
+            else:
+                tpl, tmask = ncc_template(state.anchor, A, p)
+            return ncc_search(
+                crop.lk_images[L],
+                tpl,
+                to_level(prediction.pixel - origin, L),
+                (half[0] / 2**L, half[1] / 2**L),
+                image_mask=masks[L],
+                template_mask=tmask,
+                min_score=p.ncc_min_score,
+                ambiguity_margin=p.ncc_ambiguity_margin,
+            )
+
+        match = coarse(A_pred)
+        if match.status != "ok" and A_other is not None:
+            # The other linear map (see above) may be the one that matches.
+            other = coarse(A_other)
+            if other.status == "ok":
+                match, A_pred, A_other = other, A_other, A_pred
         timings["ncc"] = 1e3 * (time.perf_counter() - t)
         if match.status != "ok":
             return done("lost", match.reason or "ncc_failed", lost_state, ncc_score=match.score)
