@@ -100,6 +100,19 @@ def _pooled(jobs: list[dict[str, Any]]) -> dict[str, Any]:
     return s
 
 
+def _accuracy_cells(s: dict[str, Any]) -> list[str]:
+    """answered, mast median, mast p95, final (median / max and count under 1 px), body median."""
+    answered = 1.0 - s["status"]["lost"] / max(s["images"], 1)
+    return [
+        f"{100 * answered:.0f} %",
+        _fmt(s["mast"]["median"]),
+        _fmt(s["mast"]["p95"]),
+        f"{_fmt(s['final_median'])} / {_fmt(s['final_max'])} "
+        f"({s['final_under_1']}/{s['final_n']} < 1)",
+        _fmt(s["body"]["median"]),
+    ]
+
+
 def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str:
     lines = [
         f"All methods on the same traverses, one run. Machine: "
@@ -125,15 +138,10 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
         if not sel:
             continue
         s = _pooled(sel)
-        answered = 1.0 - s["status"]["lost"] / max(s["images"], 1)
-        lines.append(
-            f"| {m} | {100 * answered:.0f} % | {_fmt(s['mast']['median'])} | "
-            f"{_fmt(s['mast']['p95'])} | {_fmt(s['final_median'])} / {_fmt(s['final_max'])} "
-            f"({s['final_under_1']}/{s['final_n']} < 1) | "
-            f"{_fmt(s['body']['median'])} | {_fmt(s['body']['p95'])} | {s['failures']} | "
-            f"{s['flagged']} | {s['unflagged']} | {_fmt(s['time_ms'], 1)} | "
-            f"{_fmt(s['check_ms'], 0)} |"
-        )
+        cells = [m, *_accuracy_cells(s), _fmt(s["body"]["p95"]), str(s["failures"])]
+        cells += [str(s["flagged"]), str(s["unflagged"])]
+        cells += [_fmt(s["time_ms"], 1), _fmt(s["check_ms"], 0)]
+        lines.append("| " + " | ".join(cells) + " |")
     held = [n for n in _traverses.HELD_OUT if any(j["traverse"] == n for j in jobs)]
     if held:
         lines += [
@@ -151,14 +159,9 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
             if not sel:
                 continue
             s = _pooled(sel)
-            answered = 1.0 - s["status"]["lost"] / max(s["images"], 1)
-            lines.append(
-                f"| {m} | {100 * answered:.0f} % | {_fmt(s['mast']['median'])} | "
-                f"{_fmt(s['mast']['p95'])} | {_fmt(s['final_median'])} / "
-                f"{_fmt(s['final_max'])} ({s['final_under_1']}/{s['final_n']} < 1) | "
-                f"{_fmt(s['body']['median'])} | {s['failures']} | {s['flagged']} | "
-                f"{s['unflagged']} | {s['status']['lost']} |"
-            )
+            cells = [m, *_accuracy_cells(s), str(s["failures"]), str(s["flagged"])]
+            cells += [str(s["unflagged"]), str(s["status"]["lost"])]
+            lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",
         "**Robustness scenarios** (demo seed): per scenario and method, mast median / p95 error "

@@ -69,7 +69,13 @@ _EPS_PX = 0.01
 
 
 class ViewGeometry(Protocol):
-    """The geometry of one image, as the runner knows it (estimated poses and joints)."""
+    """The geometry of one image, as the runner knows it (estimated poses and joints).
+
+    ``io_ms``: the time the last :meth:`surface` spent on inputs that are not the tracker's
+    own work (reading the partner image, rectifying the pair), left out of its timings.
+    """
+
+    io_ms: float
 
     def project(self, points: FloatArray) -> FloatArray:
         """Pixels (N, 2) of world points (N, 3) in this image (NaN where they do not project)."""
@@ -91,14 +97,11 @@ class FineTemplate:
     ----------
     template : AffineTemplate
         Level 0 only.
-    pixel : (2,) ndarray
-        Where it was cut (level-0 pixel of its image; the large templates' anchor).
     points : (N + 1, 3) ndarray or None
         World points of its pixels (its grid, then its centre), NaN where unknown.
     """
 
     template: AffineTemplate
-    pixel: FloatArray
     points: FloatArray | None = None
 
     @property
@@ -120,7 +123,7 @@ def cut(
     if template is None:
         return None
     c = np.asarray(pixel, dtype=np.float64)
-    fine = FineTemplate(template, c.copy())
+    fine = FineTemplate(template)
     if geometry is None:
         return fine
     t0 = time.perf_counter()
@@ -129,7 +132,7 @@ def cut(
         # Reading the partner image and rectifying the pair are the runner's (shared with the
         # 3D check of the same image), not the tracker's: "stereo_inputs", which the metrics
         # leave out of the tracker's time as they do the 3D check.
-        shared = float(getattr(geometry, "io_ms", 0.0))
+        shared = float(geometry.io_ms)
         ms = 1e3 * (time.perf_counter() - t0) - shared
         timings["relief"] = timings.get("relief", 0.0) + ms
         timings["stereo_inputs"] = timings.get("stereo_inputs", 0.0) + shared
@@ -138,7 +141,7 @@ def cut(
     P = np.asarray(P, dtype=np.float64)
     if P.shape != (len(fine.grid) + 1, 3) or not np.all(np.isfinite(P[-1])):
         return fine
-    return FineTemplate(template, fine.pixel, P)
+    return FineTemplate(template, P)
 
 
 def motion(

@@ -332,6 +332,11 @@ def track_affine(
         docstring.
     affine : bool
         False: translation only (``A`` stays that of ``warp0``).
+    offsets : (N, 2) array_like, optional
+        Level-0 offsets added to the warped position of each of the template's level-0
+        pixels (``A x + t + o(x)``): the non-affine part of a predicted motion, e.g. a
+        patch's parallax (:func:`~rovertrack.tracking.relief.parallax_offsets`). Coarser
+        levels are matched without them (the fine stage's templates have one level).
 
     Returns
     -------

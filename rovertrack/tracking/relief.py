@@ -92,6 +92,13 @@ def _rectified_roi(
     return out
 
 
+def _window(half: int) -> tuple[FloatArray, FloatArray]:
+    """Offsets (u, v) of the pixels of a (2 half + 1)^2 window, flattened row by row."""
+    offs = np.arange(-half, half + 1, dtype=np.float64)
+    du, dv = np.meshgrid(offs, offs)
+    return du.ravel(), dv.ravel()
+
+
 def _fit_disparities(
     left_roi: NDArray[np.float32],
     right_roi: NDArray[np.float32],
@@ -106,8 +113,7 @@ def _fit_disparities(
 
     The images are rectified regions whose pixel (0, 0) is rectified pixel ``*_origin``.
     """
-    offs = np.arange(-half, half + 1, dtype=np.float64)
-    du, dv = (g.ravel() for g in np.meshgrid(offs, offs))
+    du, dv = _window(half)
     lu = rect[:, :1] + du[None, :]
     lv = rect[:, 1:] + dv[None, :]
     tpl = np.asarray(_sample(left_roi, lu - left_origin[0], lv - left_origin[1]), dtype=np.float64)
@@ -147,8 +153,7 @@ def _search_centre(
     search: int,
 ) -> float | None:
     """The centre's disparity by NCC at the integers within ``search`` of ``disparity0``."""
-    offs = np.arange(-_SEARCH_HALF, _SEARCH_HALF + 1, dtype=np.float64)
-    du, dv = (g.ravel() for g in np.meshgrid(offs, offs))
+    du, dv = _window(_SEARCH_HALF)
     lu, lv = centre[0] + du, centre[1] + dv
     tpl = np.asarray(_sample(left_roi, lu - left_origin[0], lv - left_origin[1]))
     tpl = np.asarray(tpl, dtype=np.float64).ravel()

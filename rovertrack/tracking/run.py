@@ -157,8 +157,6 @@ class _Runner:
         self.joint_cov = np.eye(2) * joint_sigma_rad**2
         self.target: _Target | None = None
         self._stereo: dict[tuple[int, str], StereoInputs | None] = {}
-        # The last stereo() call's rectification and image reading, ms.
-        self.stereo_ms = self.read_ms = 0.0
 
     def stereo_view_inputs(self, cap: Capture) -> Callable[[], tuple[StereoInputs | None, float]]:
         """For :class:`StereoView`: the capture's stereo inputs, and the ms spent making them.
@@ -168,21 +166,23 @@ class _Runner:
         """
 
         def get() -> tuple[StereoInputs | None, float]:
-            st = self.stereo(cap)
-            return st, self.read_ms + self.stereo_ms
+            st, read_ms, rectify_ms = self.stereo(cap)
+            return st, read_ms + rectify_ms
 
         return get
 
-    def stereo(self, cap: Capture) -> StereoInputs | None:
+    def stereo(self, cap: Capture) -> tuple[StereoInputs | None, float, float]:
         """The stereo partner of a left capture: its models, image and rectification.
 
         Shared by the 3D check and the tracker's relief of the same capture (one image read
-        and one rectification); the last two captures' are kept. None without a partner.
+        and one rectification); the last two captures' are kept. Returns the inputs (None
+        without a partner) and the milliseconds this call spent reading the partner image
+        and rectifying the pair (0 when they were made already).
         """
         from rovertrack.calib.stereo import rectify_pair
 
         key = (cap.frame, cap.camera)
-        self.stereo_ms = self.read_ms = 0.0
+        read_ms = rectify_ms = 0.0
         if key not in self._stereo:
             tr = self.tr
             right = _partner(tr, cap.camera)
@@ -194,18 +194,18 @@ class _Runner:
                     image_r = tr.image(cap_r)
                 except DatasetError:
                     cap_r = None
-                self.read_ms = 1e3 * (time.perf_counter() - t0)
+                read_ms = 1e3 * (time.perf_counter() - t0)
                 if cap_r is not None:
                     left_model = tr.camera_model(cap, "rover")
                     right_model = tr.camera_model(cap_r, "rover")
                     t0 = time.perf_counter()
                     pair = rectify_pair(left_model, right_model)
-                    self.stereo_ms = 1e3 * (time.perf_counter() - t0)
+                    rectify_ms = 1e3 * (time.perf_counter() - t0)
                     got = StereoInputs(left_model, right_model, image_r, pair)
             while len(self._stereo) >= 2:
                 self._stereo.pop(next(iter(self._stereo)))
             self._stereo[key] = got
-        return self._stereo[key]
+        return self._stereo[key], read_ms, rectify_ms
 
     # -------------------------------------------------------------- stereo
     def measure(
@@ -218,10 +218,10 @@ class _Runner:
         from rovertrack.pointing import designate, with_joint_uncertainty
 
         tr = self.tr
-        st = self.stereo(cap)
+        st, _, rectify_ms = self.stereo(cap)
         if st is None:
             return None, 0.0
-        t0 = time.perf_counter() - 1e-3 * self.stereo_ms  # the rectification, not the reading
+        t0 = time.perf_counter() - 1e-3 * rectify_ms  # the rectification, not the reading
         left_model, right_model = st.left_model, st.right_model
         w, h = left_model.image_size
         if not (-0.5 <= pixel[0] <= w - 0.5 and -0.5 <= pixel[1] <= h - 0.5):
