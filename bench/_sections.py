@@ -9,7 +9,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-__all__ = ["write_section"]
+__all__ = ["publish", "write_section"]
 
 
 def write_section(path: Path, section: str, body: str, *, title: str, command: str) -> None:
@@ -25,3 +25,13 @@ def write_section(path: Path, section: str, body: str, *, title: str, command: s
     else:
         text = f"{text.rstrip()}\n\n## {title}\n\n`{command}`\n\n{block}\n"
     atomic_write_text(path, text)
+
+
+def publish(body: str, output: Path | None, section: str, *, title: str, command: str) -> None:
+    """Print a benchmark's tables and, with an ``output`` file, write them into its section."""
+    import sys
+
+    print(body)
+    if output is not None:
+        write_section(output, section, body, title=title, command=command)
+        print(f"\nupdated {output}", file=sys.stderr)

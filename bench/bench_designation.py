@@ -136,15 +136,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     body = table(run(args.per_bin, args.seed), time.perf_counter() - t0)
-    print(body)
-    if args.output is not None:
-        _sections.write_section(
-            args.output,
-            SECTION,
-            body,
-            title="Designation on simulated traverses",
-            command=".venv/bin/python bench/bench_designation.py",
-        )
+    _sections.publish(
+        body,
+        args.output,
+        SECTION,
+        title="Designation on simulated traverses",
+        command=".venv/bin/python bench/bench_designation.py",
+    )
     return 0
 
 

@@ -182,15 +182,13 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
     body = table(rows, time.perf_counter() - t0, args.draws)
-    print(body)
-    if args.output is not None:
-        _sections.write_section(
-            args.output,
-            SECTION,
-            body,
-            title="Handoff",
-            command=".venv/bin/python bench/bench_handoff.py --output docs/benchmarks.md",
-        )
+    _sections.publish(
+        body,
+        args.output,
+        SECTION,
+        title="Handoff",
+        command=".venv/bin/python bench/bench_handoff.py --output docs/benchmarks.md",
+    )
     return 0
 
 

@@ -213,16 +213,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args(argv)
     body = bench(args.trials, args.repeat, args.seed)
-    print(body)
-    if args.output is not None:
-        _sections.write_section(
-            args.output,
-            "tracking_core",
-            body,
-            title="Tracking core (NCC, pyramid, affine Lucas-Kanade)",
-            command=".venv/bin/python bench/bench_lk.py",
-        )
-        print(f"\nupdated {args.output}", file=sys.stderr)
+    _sections.publish(
+        body,
+        args.output,
+        "tracking_core",
+        title="Tracking core (NCC, pyramid, affine Lucas-Kanade)",
+        command=".venv/bin/python bench/bench_lk.py",
+    )
     return 0
 
 

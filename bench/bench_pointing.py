@@ -181,16 +181,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     results = run(args.targets, args.rigs, args.seed)
     body = table(results, args.targets, args.rigs, args.seed)
-    print(body)
-    if args.output is not None:
-        _sections.write_section(
-            args.output,
-            SECTION,
-            body,
-            title=TITLE,
-            command=".venv/bin/python bench/bench_pointing.py",
-        )
-        print(f"\nupdated {args.output}", file=sys.stderr)
+    _sections.publish(
+        body,
+        args.output,
+        SECTION,
+        title=TITLE,
+        command=".venv/bin/python bench/bench_pointing.py",
+    )
     return 0
 
 

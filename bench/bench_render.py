@@ -153,16 +153,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args(argv)
     body = table(run(args.repeat))
-    print(body)
-    if args.output is not None:
-        _sections.write_section(
-            args.output,
-            SECTION,
-            body,
-            title="Rendering",
-            command=".venv/bin/python bench/bench_render.py",
-        )
-        print(f"\nupdated {args.output}", file=sys.stderr)
+    _sections.publish(
+        body,
+        args.output,
+        SECTION,
+        title="Rendering",
+        command=".venv/bin/python bench/bench_render.py",
+    )
     return 0
 
 

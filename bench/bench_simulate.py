@@ -70,15 +70,13 @@ def main(argv: list[str] | None = None) -> int:
         "the traverse (a few seconds) and writing the 16-bit PNG and float32 TIFF range map.",
     ]
     body = "\n".join(lines)
-    print(body)
-    if args.output is not None:
-        _sections.write_section(
-            args.output,
-            SECTION,
-            body,
-            title="Simulating traverses",
-            command=".venv/bin/python bench/bench_simulate.py",
-        )
+    _sections.publish(
+        body,
+        args.output,
+        SECTION,
+        title="Simulating traverses",
+        command=".venv/bin/python bench/bench_simulate.py",
+    )
     return 0
 
 

@@ -258,15 +258,13 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
     body = table(jobs, methods, time.perf_counter() - t0)
-    print(body)
-    if args.output is not None:
-        _sections.write_section(
-            args.output,
-            SECTION,
-            body,
-            title="Tracking",
-            command=".venv/bin/python bench/bench_tracking.py",
-        )
+    _sections.publish(
+        body,
+        args.output,
+        SECTION,
+        title="Tracking",
+        command=".venv/bin/python bench/bench_tracking.py",
+    )
     return 0
 
 
