@@ -30,7 +30,8 @@ One iteration at level ``k`` (template grid ``x``, image level ``I_k``, template
    appearance basis ``{T, 1}``): ``x = H^-1 [SD, T, 1]^T (I_w - T)``,
    ``dp = x[:6] / (1 + x[6])``; ``H`` is precomputed, and recomputed over the valid subset
    (the dropped pixels' terms subtracted) only when pixels drop;
-4. ``W <- W o dW(dp)^-1``, until the update moves no template corner more than ``eps_px``.
+4. ``W <- W o dW(dp)^-1``, until the update moves no template corner more than ``eps_px`` (at
+   level 0; ``coarse_eps_px`` at the coarser levels, whose answer the next level refines).
 
 Step limit. The paper constrains "the change in parameters [...] to be within the theoretical
 limit of the matcher (at the highest pyramid level, with a two pixel difference as the
@@ -192,17 +193,53 @@ def _check_warp(warp0: ArrayLike) -> FloatArray:
 
 # A warp during the iterations: (a00, a01, a10, a11, t0, t1) as Python floats, t at the level.
 _Warp = tuple[float, float, float, float, float, float]
+# Level-0 offsets (u, v), and their extremes (min u, max u, min v, max v).
+_Offsets = tuple[NDArray[np.float32], NDArray[np.float32], tuple[float, float, float, float]]
+_NO_PAD = (0.0, 0.0, 0.0, 0.0)
 
 
 def _corner_move(half: int, w0: _Warp, w1: _Warp) -> float:
     """Largest displacement of a template corner (offsets +-half) between two warps."""
-    d = [b - a for a, b in zip(w0, w1, strict=True)]
-    best = 0.0
-    for sx, sy in ((-half, -half), (half, -half), (half, half), (-half, half)):
-        du = d[0] * sx + d[1] * sy + d[4]
-        dv = d[2] * sx + d[3] * sy + d[5]
-        best = max(best, du * du + dv * dv)
+    d0, d1, d2, d3 = w1[0] - w0[0], w1[1] - w0[1], w1[2] - w0[2], w1[3] - w0[3]
+    d4, d5 = w1[4] - w0[4], w1[5] - w0[5]
+    # The corners (-h, -h), (h, -h), (h, h), (-h, h) move by +-(sum) or +-(difference) + dt.
+    su, du_ = (d0 + d1) * half, (d0 - d1) * half
+    sv, dv_ = (d2 + d3) * half, (d2 - d3) * half
+    best = max(
+        (d4 - su) ** 2 + (d5 - sv) ** 2,
+        (d4 + du_) ** 2 + (d5 + dv_) ** 2,
+        (d4 + su) ** 2 + (d5 + sv) ** 2,
+        (d4 - du_) ** 2 + (d5 - dv_) ** 2,
+    )
     return math.sqrt(best)
+
+
+def _all_inside(
+    lv: _Level,
+    shape: tuple[int, ...],
+    mask: NDArray[np.bool_] | None,
+    w: _Warp,
+    pad: tuple[float, float, float, float],
+) -> bool:
+    """True when every sample's bicubic support is inside the image and valid, judged from
+    the warped grid's bounding box (an affine map takes a box's extremes to its corners)
+    widened by ``pad`` (the offsets' extremes): the common case, with no per-sample test."""
+    u0, u1, v0, v1 = lv.extent
+    a00, a01, a10, a11, t0, t1 = w
+    lo_u = t0 + min(a00 * u0, a00 * u1) + min(a01 * v0, a01 * v1) + pad[0]
+    hi_u = t0 + max(a00 * u0, a00 * u1) + max(a01 * v0, a01 * v1) + pad[1]
+    lo_v = t1 + min(a10 * u0, a10 * u1) + min(a11 * v0, a11 * v1) + pad[2]
+    hi_v = t1 + max(a10 * u0, a10 * u1) + max(a11 * v0, a11 * v1) + pad[3]
+    h, wd = shape
+    # A little slack for float32 rounding of the sample positions.
+    if not (lo_u >= 1.01 and hi_u < wd - 2.01 and lo_v >= 1.01 and hi_v < h - 2.01):
+        return False
+    if mask is None:
+        return True
+    # The supports (4x4 pixels from floor - 1), of a box widened for the same rounding.
+    r0, r1 = math.floor(lo_v - 0.01) - 1, math.floor(hi_v + 0.01) + 3
+    c0, c1 = math.floor(lo_u - 0.01) - 1, math.floor(hi_u + 0.01) + 3
+    return bool(mask[r0:r1, c0:c1].all())
 
 
 def _sample(
@@ -210,16 +247,20 @@ def _sample(
     img: NDArray[np.float32],
     mask: NDArray[np.bool_] | None,
     w: _Warp,
-    offsets: tuple[NDArray[np.float32], NDArray[np.float32]] | None = None,
+    offsets: _Offsets | None = None,
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """The image at the warped template grid (bicubic), and where that sample is valid."""
     mx = w[0] * lv.grid_u + w[1] * lv.grid_v + np.float32(w[4])
     my = w[2] * lv.grid_u + w[3] * lv.grid_v + np.float32(w[5])
+    pad = _NO_PAD
     if offsets is not None:
         mx = mx + offsets[0]
         my = my + offsets[1]
+        pad = offsets[2]
     mx, my = mx.astype(np.float32, copy=False), my.astype(np.float32, copy=False)
     warped = np.asarray(_remap(img, mx[None, :], my[None, :]), dtype=np.float64).ravel()
+    if _all_inside(lv, img.shape, mask, w, pad):
+        return warped, lv.valid
     return warped, lv.valid & _inside_and_valid(img.shape, mask, mx, my)
 
 
@@ -229,39 +270,36 @@ def _solve(
     mask: NDArray[np.bool_] | None,
     w: _Warp,
     affine: bool,
-    offsets: tuple[NDArray[np.float32], NDArray[np.float32]] | None = None,
-) -> tuple[str, FloatArray | None]:
-    """One Gauss-Newton step: ("", dp (6,)) or (failure status, None)."""
+    offsets: _Offsets | None = None,
+) -> tuple[str, _Warp | None]:
+    """One Gauss-Newton step: ("", dp) with dp = (p0 .. p5), or (failure status, None)."""
     warped, ok = _sample(lv, img, mask, w, offsets)
-    n_valid = int(np.count_nonzero(ok))
+    sd, h_inv = (lv.sd, lv.h_inv[0]) if affine else (lv.sd_t, lv.h_inv[1])
+    n_valid = lv.n_valid if ok is lv.valid else int(np.count_nonzero(ok))
     if n_valid < max(_MIN_VALID_FRACTION * lv.valid.size, 9):
         return "outside_image", None
-    sd, h_inv = (lv.sd, lv.h_inv[0]) if affine else (lv.sd_t, lv.h_inv[1])
     if n_valid == lv.n_valid:
-        x = h_inv @ ((warped - lv.values) @ sd)
+        x = (h_inv @ ((warped - lv.values) @ sd)).tolist()
     else:
         e = np.where(ok, warped - lv.values, 0.0)
         sdd = sd[lv.valid & ~ok]
         H = (lv.hessian if affine else lv.hessian_t) - sdd.T @ sdd
         if _rcond(H) < _MIN_RCOND:
             return "singular", None
-        x = np.asarray(np.linalg.solve(H, e @ sd), dtype=np.float64)
-    gain = 1.0 + float(x[-2])
+        x = np.linalg.solve(H, e @ sd).tolist()
+    gain = 1.0 + x[-2]
     if not math.isfinite(gain):
         return "diverged", None
     # A template far from its match fits a meaningless gain: bound what divides the step.
     gain = min(max(gain, _GAIN_RANGE[0]), _GAIN_RANGE[1])
-    dp = np.zeros(6)
     if affine:
-        dp[:] = x[:6] / gain
-    else:
-        dp[4:] = x[:2] / gain
-    return "", dp
+        return "", (x[0] / gain, x[1] / gain, x[2] / gain, x[3] / gain, x[4] / gain, x[5] / gain)
+    return "", (0.0, 0.0, 0.0, 0.0, x[0] / gain, x[1] / gain)
 
 
-def _compose_inverse(w: _Warp, dp: FloatArray) -> _Warp:
+def _compose_inverse(w: _Warp, dp: _Warp) -> _Warp:
     """``W o dW^-1`` for ``dW(x) = (I + D) x + dt``, ``D = [[p0, p1], [p2, p3]]``."""
-    p0, p1, p2, p3, p4, p5 = (float(v) for v in dp)
+    p0, p1, p2, p3, p4, p5 = dp
     det = (1.0 + p0) * (1.0 + p3) - p1 * p2
     if not det > 0:
         return (math.nan,) * 6
@@ -284,7 +322,7 @@ def _evaluate(
     img: NDArray[np.float32],
     mask: NDArray[np.bool_] | None,
     w: _Warp,
-    offsets: tuple[NDArray[np.float32], NDArray[np.float32]] | None = None,
+    offsets: _Offsets | None = None,
 ) -> tuple[float, float]:
     """(rms after gain and bias, zncc) of the warped level-0 patch against the template."""
     warped, ok = _sample(lv, img, mask, w, offsets)
@@ -306,6 +344,7 @@ def track_affine(
     masks: Sequence[NDArray[np.bool_]] | None = None,
     max_iterations: int = 20,
     eps_px: float = 0.01,
+    coarse_eps_px: float = 0.1,
     step_limit_px: float = 1.0,
     affine: bool = True,
     offsets: ArrayLike | None = None,
@@ -326,7 +365,11 @@ def track_affine(
     max_iterations : int
         Most iterations per level.
     eps_px : float
-        Convergence: an update moving no template corner more than this (pixels of the level).
+        Convergence at level 0: an update moving no template corner more than this (pixels).
+    coarse_eps_px : float
+        The same at the coarser levels (pixels of the level): a coarse level only has to
+        bring the warp within reach of the next, which refines it (on the benchmark
+        traverses 0.1 px gives the same answers as 0.01 px with 30 % fewer iterations).
     step_limit_px : float
         Largest change of a level (corner displacement, pixels of that level); see the module
         docstring.
@@ -366,9 +409,10 @@ def track_affine(
     if not isinstance(max_iterations, int | np.integer) or max_iterations < 1:
         msg = f"max_iterations: expected an integer >= 1, got {max_iterations!r}"
         raise ValueError(msg)
-    if not (math.isfinite(eps_px) and eps_px > 0):
-        msg = f"eps_px: expected a positive number of pixels, got {eps_px}"
-        raise ValueError(msg)
+    for name, eps in (("eps_px", eps_px), ("coarse_eps_px", coarse_eps_px)):
+        if not (math.isfinite(eps) and eps > 0):
+            msg = f"{name}: expected a positive number of pixels, got {eps}"
+            raise ValueError(msg)
     if not (step_limit_px > 0):
         msg = f"step_limit_px: expected a positive number of pixels, got {step_limit_px}"
         raise ValueError(msg)
@@ -379,7 +423,8 @@ def track_affine(
         if o.shape != (n0, 2) or not np.all(np.isfinite(o)):
             msg = f"offsets: expected finite ({n0}, 2) level-0 offsets, got shape {o.shape}"
             raise ShapeError(msg)
-        off0 = (np.ascontiguousarray(o[:, 0]), np.ascontiguousarray(o[:, 1]))
+        ou, ov = np.ascontiguousarray(o[:, 0]), np.ascontiguousarray(o[:, 1])
+        off0 = (ou, ov, (float(ou.min()), float(ou.max()), float(ov.min()), float(ov.max())))
 
     def failure(status: LKStatus, reason: str, iterations: int) -> LKResult:
         return LKResult(status, reason, w0.copy(), iterations, math.nan, math.nan)
@@ -410,12 +455,12 @@ def track_affine(
                 break
             new = _compose_inverse(w, dp)
             det = new[0] * new[3] - new[1] * new[2]
-            if not (all(math.isfinite(v) for v in new) and _DET_RANGE[0] < det < _DET_RANGE[1]):
+            if not (math.isfinite(sum(new)) and _DET_RANGE[0] < det < _DET_RANGE[1]):
                 return failure("diverged", f"level {k}: the warp degenerated", iterations)
             step = _corner_move(lv.half, w, new)
             w = new
             move = _corner_move(lv.half, start, w)
-            if step < eps_px or move > _EARLY_STOP * step_limit_px:
+            if step < (eps_px if k == 0 else coarse_eps_px) or move > _EARLY_STOP * step_limit_px:
                 break
         if move > step_limit_px:
             limited.append(f"level {k}: corners moved {move:.2f} px > {step_limit_px:g} px")

@@ -55,6 +55,7 @@ class _Level:
     hessian_t: FloatArray  # (4, 4)
     h_inv: tuple[FloatArray, FloatArray]  # inverses of hessian and hessian_t
     usable: bool  # enough valid pixels and texture
+    extent: tuple[float, float, float, float]  # (min u, max u, min v, max v) of the grid
 
 
 @dataclass(frozen=True, eq=False)
@@ -227,6 +228,12 @@ def _finish_level(
         hessian_t=hessian_t,
         h_inv=(_inverse(hessian, usable), _inverse(hessian_t, usable)),
         usable=usable,
+        extent=(
+            float(grid_u.min()),
+            float(grid_u.max()),
+            float(grid_v.min()),
+            float(grid_v.max()),
+        ),
     )
 
 

@@ -112,6 +112,11 @@ def _fit_disparities(
     """Gauss-Newton on (disparity, gain, bias) per pixel, all pixels at once.
 
     The images are rectified regions whose pixel (0, 0) is rectified pixel ``*_origin``.
+    The gain and bias are eliminated in closed form: with ``T`` the left window centred and
+    scaled to unit norm, and ``P``, ``G`` the right window's values and derivative (the
+    interpolant's difference over +-0.5 px) centred, the step is
+    ``(G.P - (G.T)(P.T)) / (G.G - (G.T)^2)`` (the least-squares step of ``P ~ G s + a T + b``).
+    A pixel stops once its step is under ``_TOL_PX``.
     """
     du, dv = _window(half)
     lu = rect[:, :1] + du[None, :]
@@ -119,27 +124,36 @@ def _fit_disparities(
     tpl = np.asarray(_sample(left_roi, lu - left_origin[0], lv - left_origin[1]), dtype=np.float64)
     ok = np.all(np.isfinite(tpl), axis=1)
     tpl = np.nan_to_num(tpl)
-    tpl_c = tpl - tpl.mean(axis=1, keepdims=True)
-    ok &= np.sqrt((tpl_c**2).mean(axis=1)) > _MIN_TEXTURE
+    tpl -= tpl.mean(axis=1, keepdims=True)
+    norm = np.sqrt((tpl**2).sum(axis=1, keepdims=True))
+    ok &= norm[:, 0] > _MIN_TEXTURE * math.sqrt(tpl.shape[1])
+    tpl /= np.where(norm > 0, norm, 1.0)
+    ru0 = lu - right_origin[0]
     rv = lv - right_origin[1]
     d = disparity.copy()
+    active = np.flatnonzero(ok)
     for _ in range(iterations):
-        ru = lu - d[:, None] - right_origin[0]
-        P, Pm, Pp = (
-            np.asarray(_sample(right_roi, ru + s, rv), dtype=np.float64) for s in (0.0, -0.5, 0.5)
-        )
-        ok &= np.all(np.isfinite(P) & np.isfinite(Pm) & np.isfinite(Pp), axis=1)
-        P, G = np.nan_to_num(P), np.nan_to_num(Pp - Pm)
-        # P(u - d - step) ~ P - G step = a T + b  ->  columns [-G, -T, -1] for (step, a, b).
-        A = np.stack([-G, -tpl, -np.ones_like(tpl)], axis=-1)
-        At = A.transpose(0, 2, 1)
-        H = At @ A + 1e-9 * np.eye(3)
-        step = np.linalg.solve(H, At @ -P[..., None])[..., 0, 0]
-        ok &= np.isfinite(step)
-        step = np.where(ok, np.clip(np.nan_to_num(step), -1.0, 1.0), 0.0)
-        d = d + step
-        if float(np.max(np.abs(step), initial=0.0)) < _TOL_PX:
+        if active.size == 0:
             break
+        ru = ru0[active] - d[active, None]
+        rva = rv[active]
+        P = np.asarray(_sample(right_roi, ru, rva), dtype=np.float64)
+        G = np.asarray(_sample(right_roi, ru + 0.5, rva), dtype=np.float64)
+        G -= _sample(right_roi, ru - 0.5, rva)
+        fine = np.all(np.isfinite(P) & np.isfinite(G), axis=1)
+        T = tpl[active]
+        P -= P.mean(axis=1, keepdims=True)
+        G -= G.mean(axis=1, keepdims=True)
+        gt, pt = (G * T).sum(axis=1), (P * T).sum(axis=1)
+        den = (G * G).sum(axis=1) - gt * gt
+        with np.errstate(invalid="ignore", divide="ignore"):
+            # P(u - d - step) ~ P - G step = a T + b: the step that matches the left window.
+            step = ((G * P).sum(axis=1) - gt * pt) / den
+        fine &= np.isfinite(step) & (den > 0)
+        ok[active[~fine]] = False
+        step = np.where(fine, np.clip(step, -1.0, 1.0), 0.0)
+        d[active] += step
+        active = active[fine & (np.abs(step) >= _TOL_PX)]
     return d, ok
 
 

@@ -373,5 +373,33 @@ def test_bad_inputs():
         track_affine(T, pyr, w0, max_iterations=0)
     with pytest.raises(ValueError, match="eps_px"):
         track_affine(T, pyr, w0, eps_px=0.0)
+    with pytest.raises(ValueError, match="coarse_eps_px"):
+        track_affine(T, pyr, w0, coarse_eps_px=float("nan"))
     with pytest.raises(ValueError, match="step_limit_px"):
         track_affine(T, pyr, w0, step_limit_px=-1.0)
+
+
+def test_the_bounding_box_test_never_accepts_a_sample_the_exact_test_rejects() -> None:
+    """The fast validity test (the warped grid's box inside the image and over valid mask
+    pixels) may only answer True where every sample's own 4x4 support passes."""
+    from rovertrack.tracking.lk import _all_inside, _inside_and_valid
+
+    rng = np.random.default_rng(7)
+    img = texture()[:64, :64]
+    mask = np.ones(img.shape, dtype=bool)
+    mask[rng.integers(0, 64, 12), rng.integers(0, 64, 12)] = False
+    lv = make_template(img, (31.3, 30.6), 5, levels=1)._levels[0]
+    accepted = 0
+    for _ in range(3000):
+        A = np.eye(2) + rng.normal(0.0, 0.15, (2, 2))
+        t = rng.uniform(-2.0, 66.0, 2)
+        w = (*A.ravel().tolist(), *t.tolist())
+        o = rng.normal(0.0, 0.5, (2, lv.grid_u.size)).astype(np.float32)
+        pad = (float(o[0].min()), float(o[0].max()), float(o[1].min()), float(o[1].max()))
+        mx = (w[0] * lv.grid_u + w[1] * lv.grid_v + np.float32(w[4]) + o[0]).astype(np.float32)
+        my = (w[2] * lv.grid_u + w[3] * lv.grid_v + np.float32(w[5]) + o[1]).astype(np.float32)
+        for m in (mask, None):
+            if _all_inside(lv, img.shape, m, w, pad):
+                accepted += 1
+                assert _inside_and_valid(img.shape, m, mx, my).all()
+    assert accepted > 300  # the fast path is taken often enough to have been tested
