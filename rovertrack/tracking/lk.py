@@ -193,8 +193,8 @@ def _check_warp(warp0: ArrayLike) -> FloatArray:
 
 # A warp during the iterations: (a00, a01, a10, a11, t0, t1) as Python floats, t at the level.
 _Warp = tuple[float, float, float, float, float, float]
-# Level-0 offsets (u, v), and their extremes (min u, max u, min v, max v).
-_Offsets = tuple[NDArray[np.float32], NDArray[np.float32], tuple[float, float, float, float]]
+# Level-0 offsets (2, N) (u row, v row), and their extremes (min u, max u, min v, max v).
+_Offsets = tuple[NDArray[np.float32], tuple[float, float, float, float]]
 _NO_PAD = (0.0, 0.0, 0.0, 0.0)
 
 
@@ -250,18 +250,17 @@ def _sample(
     offsets: _Offsets | None = None,
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """The image at the warped template grid (bicubic), and where that sample is valid."""
-    mx = w[0] * lv.grid_u + w[1] * lv.grid_v + np.float32(w[4])
-    my = w[2] * lv.grid_u + w[3] * lv.grid_v + np.float32(w[5])
+    m = np.array(((w[0], w[1]), (w[2], w[3])), dtype=np.float32) @ lv.grid
+    m += np.array(((w[4],), (w[5],)), dtype=np.float32)
     pad = _NO_PAD
     if offsets is not None:
-        mx = mx + offsets[0]
-        my = my + offsets[1]
-        pad = offsets[2]
-    mx, my = mx.astype(np.float32, copy=False), my.astype(np.float32, copy=False)
-    warped = np.asarray(_remap(img, mx[None, :], my[None, :]), dtype=np.float64).ravel()
+        m += offsets[0]
+        pad = offsets[1]
+    mx, my = m[0:1], m[1:2]
+    warped = np.asarray(_remap(img, mx, my), dtype=np.float64).ravel()
     if _all_inside(lv, img.shape, mask, w, pad):
         return warped, lv.valid
-    return warped, lv.valid & _inside_and_valid(img.shape, mask, mx, my)
+    return warped, lv.valid & _inside_and_valid(img.shape, mask, mx[0], my[0])
 
 
 def _solve(
@@ -423,8 +422,9 @@ def track_affine(
         if o.shape != (n0, 2) or not np.all(np.isfinite(o)):
             msg = f"offsets: expected finite ({n0}, 2) level-0 offsets, got shape {o.shape}"
             raise ShapeError(msg)
-        ou, ov = np.ascontiguousarray(o[:, 0]), np.ascontiguousarray(o[:, 1])
-        off0 = (ou, ov, (float(ou.min()), float(ou.max()), float(ov.min()), float(ov.max())))
+        ou, ov = o[:, 0], o[:, 1]
+        extremes = (float(ou.min()), float(ou.max()), float(ov.min()), float(ov.max()))
+        off0 = (np.ascontiguousarray(o.T), extremes)
 
     def failure(status: LKStatus, reason: str, iterations: int) -> LKResult:
         return LKResult(status, reason, w0.copy(), iterations, math.nan, math.nan)

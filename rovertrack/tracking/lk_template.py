@@ -56,6 +56,7 @@ class _Level:
     h_inv: tuple[FloatArray, FloatArray]  # inverses of hessian and hessian_t
     usable: bool  # enough valid pixels and texture
     extent: tuple[float, float, float, float]  # (min u, max u, min v, max v) of the grid
+    grid: NDArray[np.float32]  # (2, N): grid_u and grid_v stacked
 
 
 @dataclass(frozen=True, eq=False)
@@ -234,6 +235,7 @@ def _finish_level(
             float(grid_v.min()),
             float(grid_v.max()),
         ),
+        grid=np.ascontiguousarray(np.stack([grid_u, grid_v]), dtype=np.float32),
     )
 
 
