@@ -72,6 +72,7 @@ def _job(args: tuple[str, str]) -> dict[str, Any]:
         else:
             results = track_traverse(tr, method=method)
         rows = image_errors(tr, results)
+        final = _final_surface(tr, rows, results) if method == "rovertrack" else None
     return {
         "traverse": name,
         "method": method,
@@ -80,7 +81,40 @@ def _job(args: tuple[str, str]) -> dict[str, Any]:
         "seconds": time.perf_counter() - t0,
         "relief_ms": [r.timings_ms["relief"] for r in results if "relief" in r.timings_ms],
         "update_ms": [row["time_ms"] for row in rows if math.isfinite(row["time_ms"])],
+        "final_surface": final,
     }
+
+
+def _final_surface(tr: Any, rows: list[dict[str, Any]], results: Any) -> dict[str, float] | None:
+    """The last mast image of the approach: error (px), range (m), where the answer lands on
+    the true surface (mm from the target) and how obliquely the target is seen there and
+    at the designation (|cos| of view ray and normal)."""
+    import numpy as np
+
+    from rovertrack.evaluation.metrics import surface_offset
+
+    pixels = {(r.frame, r.camera): r.pixel for r in results}
+
+    mast = sorted(
+        (r for r in rows if r["camera"] == "mast_left" and r["stage"] in ("approach", "handoff")),
+        key=lambda r: r["frame"],
+    )
+    if not mast:
+        return None
+    out: dict[str, float] = {"error_px": mast[-1]["error_px"]}
+    for key, row in (("first", mast[0]), ("final", mast[-1])):
+        cap = tr.capture(row["frame"], row["camera"])
+        depth = tr.depth(cap)
+        if depth is None:
+            return None
+        model = tr.camera_model(cap, "world", which="true")
+        got = surface_offset(model, depth, pixels[row["frame"], row["camera"]], tr.target_world)
+        out[f"{key}_cos"] = got.incidence_cos
+        if key == "final":
+            out["offset_mm"] = 1e3 * got.offset_m
+            centre = np.array([[(model.width - 1) / 2, (model.height - 1) / 2]])
+            out["range_m"] = float(np.linalg.norm(tr.target_world - model.unproject(centre)[0][0]))
+    return out
 
 
 def _fmt(x: float, digits: int = 2) -> str:
@@ -208,6 +242,29 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
             "per-pixel disparities; the pair's rectification is the runner's, which the 3D "
             "check of the same image then finds made).",
         ]
+    surf = [j for j in ours if j.get("final_surface")]
+    if surf:
+        lines += [
+            "",
+            "**Where rovertrack's last mast answer lands on the surface** (demo + 10 seeds; "
+            "from the simulator's true range maps, rovertrack.evaluation.metrics."
+            "surface_offset): its error, the range, the distance on the true surface from the "
+            "target to the point seen at the answer, and how obliquely the target's surface is "
+            "seen (|cos| of view ray and normal) at the designation and at the end. An offset "
+            "d on a surface seen at incidence cos from range r is about f d cos / r px: the "
+            "same few millimetres picked up far away at a grazing view grow in pixels as the "
+            "camera comes close and looks at the surface head-on.",
+            "",
+            "| traverse | final error (px) | range (m) | surface offset (mm) | "
+            "incidence at designation | incidence at end |",
+            "|---|---:|---:|---:|---:|---:|",
+        ]
+        for j in surf:
+            f = j["final_surface"]
+            lines.append(
+                f"| {j['traverse']} | {_fmt(f['error_px'])} | {_fmt(f['range_m'])} | "
+                f"{_fmt(f['offset_mm'])} | {_fmt(f['first_cos'])} | {_fmt(f['final_cos'])} |"
+            )
     lines += [
         "",
         "Targets (issue 5): mast per-image median < 0.3 px (published: < 1 px frame to frame), "

@@ -13,16 +13,29 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
+from rovertrack.calib.base import CameraModel, FloatArray
 from rovertrack.tracking.result import TRACK_STATUSES
 
-__all__ = ["FAILURE_PX", "image_errors", "summarize", "traverse_metrics"]
+__all__ = [
+    "FAILURE_PX",
+    "SurfaceOffset",
+    "image_errors",
+    "summarize",
+    "surface_offset",
+    "traverse_metrics",
+]
 
 #: An answer farther than this from the true pixel is a failure (the issue's 5 px).
 FAILURE_PX = 5.0
+# Pixels either side of the target whose surface points give its normal.
+_NORMAL_STEP_PX = 3.0
+# Four neighbouring ranges spread over more than this fraction: a depth edge, no surface point.
+_EDGE_SPREAD = 0.02
 
 
 def image_errors(traverse: Any, results: Iterable[Any]) -> list[dict[str, Any]]:
@@ -248,3 +261,78 @@ def _json_ready(x: Any) -> Any:
     if isinstance(x, float):
         return _finite(x)
     return x
+
+
+class SurfaceOffset(NamedTuple):
+    """Where an answer lands on the true surface, against the target (:func:`surface_offset`)."""
+
+    offset_m: float  # distance from the target to the surface point seen at the answer
+    incidence_cos: float  # |cos| of the angle between the target's view ray and its normal
+
+
+def surface_offset(
+    model: CameraModel, range_map: NDArray[np.floating[Any]], pixel: ArrayLike, target: ArrayLike
+) -> SurfaceOffset:
+    """How far on the true surface an answer is from the target, and how obliquely it is seen.
+
+    An error of ``e`` px at range ``r`` is a surface offset of about ``e r / (f cos)``: a target
+    on a surface seen obliquely (small ``incidence_cos``) far away is pinned down on the surface
+    much less precisely than its pixel error suggests, and the same surface offset seen head-on
+    from close is a larger pixel error. This measures the offset (e.g. what an arm placing an
+    instrument at the answer would miss by).
+
+    Parameters
+    ----------
+    model : CameraModel
+        The capture's TRUE model, in the frame of ``target``.
+    range_map : (H, W) ndarray
+        The true range along each pixel's ray (metres, NaN = no hit), e.g. a simulated
+        capture's :meth:`~rovertrack.datasets.Traverse.depth`.
+    pixel : (2,) array_like
+        The answer ``(u, v)``.
+    target : (3,) array_like
+        The true target point.
+
+    Returns
+    -------
+    SurfaceOffset
+        The surface point of a pixel is where its ray meets the plane of the four pixel
+        centres' points around it. NaN fields where the answer (or the target's
+        neighbourhood) is off the image, on no surface, or where the four ranges spread by
+        more than 2 % (a depth edge, or a surface seen at grazing incidence).
+    """
+    depth = np.asarray(range_map, dtype=np.float64)
+    X = np.asarray(target, dtype=np.float64).reshape(3)
+
+    def point(uv: FloatArray) -> FloatArray:
+        # The ray of uv meets the plane of the four pixel centres around it (their points from
+        # the ranges): exact on a plane, where interpolating the ranges is not.
+        u, v = float(uv[0]), float(uv[1])
+        c0, r0 = math.floor(u), math.floor(v)
+        if not (0 <= c0 < depth.shape[1] - 1 and 0 <= r0 < depth.shape[0] - 1):
+            return np.full(3, np.nan)
+        q = depth[r0 : r0 + 2, c0 : c0 + 2]
+        if not np.all(np.isfinite(q)) or float(np.ptp(q)) > _EDGE_SPREAD * float(q.min()):
+            return np.full(3, np.nan)
+        corners = np.array([[c0, r0], [c0 + 1, r0], [c0, r0 + 1], [c0 + 1, r0 + 1]], float)
+        o4, d4 = model.unproject(corners)
+        P = o4 + q.reshape(4, 1) * d4
+        n = np.cross(P[3] - P[0], P[2] - P[1])
+        o, d = model.unproject(np.array([[u, v]]))
+        t = float((P.mean(axis=0) - o[0]) @ n) / float(d[0] @ n)
+        return np.asarray(o[0] + t * d[0], dtype=np.float64)
+
+    px = np.asarray(pixel, dtype=np.float64).reshape(2)
+    if not np.all(np.isfinite(px)):
+        return SurfaceOffset(math.nan, math.nan)
+    offset = float(np.linalg.norm(point(px) - X))
+    q = np.asarray(model.project(X[None]), dtype=np.float64)[0]
+    h = _NORMAL_STEP_PX
+    step_u, step_v = np.array([h, 0.0]), np.array([0.0, h])
+    du = point(q + step_u) - point(q - step_u)
+    dv = point(q + step_v) - point(q - step_v)
+    n = np.cross(du, dv)
+    o, _ = model.unproject(q[None])
+    ray = X - o[0]
+    cos = float(abs(n @ ray) / (np.linalg.norm(n) * np.linalg.norm(ray)))
+    return SurfaceOffset(offset, cos)

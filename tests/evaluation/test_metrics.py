@@ -137,3 +137,54 @@ def test_traverse_metrics_flags_a_failed_designation() -> None:
     m = traverse_metrics(frames)
     assert m["problems"] == ["designation failed: designation_failed:x"]
     assert m["median_err_px"] is None and m["designation"]["status"] == "lost"
+
+
+def _plane_scene(tilt_deg: float) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray]:
+    """A 200x200 pinhole camera at the origin looking along +z at the plane through (0, 0, 5)
+    whose normal is tilted ``tilt_deg`` from the view axis about x; its exact range map."""
+    from rovertrack.calib.cahv import CAHV
+
+    f, n = 300.0, 200
+    model = CAHV.from_intrinsics(
+        [[f, 0.0, (n - 1) / 2], [0.0, f, (n - 1) / 2], [0.0, 0.0, 1.0]],
+        np.eye(4),
+        width=n,
+        height=n,
+    )
+    t = np.deg2rad(tilt_deg)
+    normal = np.array([0.0, np.sin(t), -np.cos(t)])
+    p0 = np.array([0.0, 0.0, 5.0])
+    uu, vv = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float))
+    o, d = model.unproject(np.stack([uu.ravel(), vv.ravel()], axis=1))
+    rng = ((p0 - o) @ normal) / (d @ normal)
+    return model, rng.reshape(n, n), normal, p0
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 60.0])
+def test_surface_offset_on_a_plane(tilt_deg: float) -> None:
+    """On a plane the offset is exact (bilinear ranges of a plane are nearly exact) and the
+    incidence is the cosine of the tilt."""
+    from rovertrack.evaluation.metrics import surface_offset
+
+    model, rng, normal, X = _plane_scene(tilt_deg)
+    q = model.project(X[None])[0]
+    answer = q + np.array([0.0, 2.0])  # 2 px off along v, the tilted direction
+    got = surface_offset(model, rng, answer, X)
+    o, d = model.unproject(answer[None])
+    hit = o[0] + d[0] * ((X - o[0]) @ normal) / (d[0] @ normal)
+    assert got.offset_m == pytest.approx(float(np.linalg.norm(hit - X)), rel=1e-3)
+    assert got.incidence_cos == pytest.approx(np.cos(np.deg2rad(tilt_deg)), abs=2e-3)
+    # The same pixel error is a larger surface offset on the oblique plane: 2 px at 5 m and
+    # f = 300 px is 3.3 cm head-on, twice that at 60 deg.
+    assert got.offset_m == pytest.approx(2 * 5.0 / 300.0 / np.cos(np.deg2rad(tilt_deg)), rel=0.05)
+    assert surface_offset(model, rng, q, X).offset_m < 1e-9
+
+
+def test_surface_offset_is_nan_off_the_surface() -> None:
+    from rovertrack.evaluation.metrics import surface_offset
+
+    model, rng, _, X = _plane_scene(0.0)
+    rng[:, 120:] = np.nan  # no hit there
+    rng[:, 110:120] *= 1.5  # a depth edge at column 110
+    for px in ([150.0, 99.5], [109.5, 99.5], [-3.0, 99.5], [np.nan, 99.5]):
+        assert math.isnan(surface_offset(model, rng, px, X).offset_m)
