@@ -67,6 +67,22 @@ def test_errors_and_failure_counts() -> None:
     assert s["check_ms"] == 1.0
 
 
+def test_a_handoff_image_is_not_an_update() -> None:
+    """The handoff stage's image (its timings have handoff_stereo) has no update time: the
+    handoff starts the tracker there, with its own benchmark."""
+    tr = FakeTraverse(
+        {
+            (1, "mast_left"): _cap(1, "approach", [100.0, 100.0], "visible"),
+            (2, "hazcam_front_left"): _cap(2, "handoff", [50.0, 60.0], "visible"),
+        }
+    )
+    handoff = _res(2, "hazcam_front_left", "tracked", [50.0, 60.0], ms=400.0)
+    handoff.timings_ms["handoff_stereo"] = 300.0
+    rows = image_errors(tr, [_res(1, "mast_left", "tracked", [100.0, 100.0]), handoff])
+    assert rows[0]["time_ms"] == 2.0 and math.isnan(rows[1]["time_ms"])
+    assert summarize(rows)["time_ms"] == 2.0
+
+
 def test_a_lost_visible_target_is_a_flagged_failure() -> None:
     tr = FakeTraverse({(1, "mast_left"): _cap(1, "approach", [10.0, 10.0], "visible")})
     s = summarize(image_errors(tr, [_res(1, "mast_left", "lost", [math.nan, math.nan])]))
