@@ -33,7 +33,7 @@ plane-facing prediction misses and the step limit then refuses at the last stops
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -103,6 +103,17 @@ class FineTemplate:
 
     template: AffineTemplate
     points: FloatArray | None = None
+    _known: dict[bytes, AffineTemplate] = field(default_factory=dict, repr=False)
+
+    def with_known(self, known: NDArray[np.bool_]) -> AffineTemplate:
+        """The template over the pixels ``known`` (N,) only (its normal equations made once
+        per set: the same pixels are known at every image until a point leaves the view)."""
+        if known.all():
+            return self.template
+        key = np.packbits(known).tobytes()
+        if key not in self._known:
+            self._known[key] = self.template.without(~known)
+        return self._known[key]
 
     @property
     def grid(self) -> FloatArray:
@@ -201,8 +212,7 @@ def refine(
     A0 = W[:, :2]
     if moved is not None:
         offsets, A0, known = moved
-        if not known.all():
-            template = template.without(~known)
+        template = fine.with_known(known)
     res = track_affine(
         template,
         pyr[:1],
