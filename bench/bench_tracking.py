@@ -38,6 +38,7 @@ import _traverses  # noqa: E402
 SECTION = "tracking"
 #: Ablations of our tracker: a name for the table -> parameters changed from the defaults.
 VARIANTS: dict[str, dict[str, Any]] = {
+    "rovertrack-forward-fine": {"lk_fine_symmetric": False},
     "rovertrack-no-relief": {"lk_relief": False},
     "rovertrack-no-fine": {"lk_fine_half_px": 0, "lk_relief": False},
 }
@@ -274,7 +275,8 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
         "its relief, or the baseline's update) on one core, image reading excluded, over the "
         "images a method updates on (not the designation, nor the body camera's handoff "
         "image, whose stage has its own table below); the "
-        "ablations turn the relief, then the fine stage off. The prediction (~3 ms) and the "
+        "ablations turn off one part each: the fine stage's backward match (forward-fine), "
+        "the relief, the whole fine stage. The prediction (~3 ms) and the "
         "3D check (a stereo match of the answer, rectification included) are the runner's "
         "and the same for every method. "
         "Baselines' answers are not 3D-checked (they have no failure signal) but move their "

@@ -22,7 +22,15 @@ robustly, with its context), :func:`refine` matches one small template
   non-affine part of the predicted motion (:func:`~rovertrack.tracking.relief.parallax_offsets`),
   ``t`` the target's pixel. Pixels of another surface (the ground behind a rim) are left out;
 * a refinement that fails (step limit, low ZNCC, too few pixels) keeps the large templates'
-  answer.
+  answer;
+* with ``lk_fine_symmetric`` the answer is the mean of that forward match and a backward one:
+  the new image's patch, cut at the forward answer, matched into the anchor image (through
+  the inverse warp, its relief offsets carried over) gives where the anchor's centre lands,
+  the forward way. The two are biased differently: forward, a template from the farther,
+  blurrier image is matched into a sharper one, backward the other way; on the simulated
+  approaches their errors (true-pixel templates two stops apart, seed07) averaged -0.19 and
+  +0.01 px m along the image's v, and their mean kept 0.09 px m of it. A backward match that
+  fails leaves the forward answer.
 
 With the relief the tracker also predicts the large templates' warp from the patch's linear
 map (:func:`predicted_linear`) when it agrees with the plane-facing prediction within
@@ -47,6 +55,7 @@ if TYPE_CHECKING:
 
     from rovertrack.tracking.lk_template import AffineTemplate
     from rovertrack.tracking.params import TrackerParams
+    from rovertrack.tracking.templates import Anchor
 
 __all__ = [
     "FineTemplate",
@@ -99,10 +108,15 @@ class FineTemplate:
         Level 0 only.
     points : (N + 1, 3) ndarray or None
         World points of its pixels (its grid, then its centre), NaN where unknown.
+    anchor_image, anchor_mask : ndarray or None
+        The matched (locally normalised) level-0 crop it was cut from, in the template's
+        coordinates, and its validity: the backward match's image.
     """
 
     template: AffineTemplate
     points: FloatArray | None = None
+    anchor_image: NDArray[np.float32] | None = None
+    anchor_mask: NDArray[np.bool_] | None = None
     _known: dict[bytes, AffineTemplate] = field(default_factory=dict, repr=False)
 
     def with_known(self, known: NDArray[np.bool_]) -> AffineTemplate:
@@ -127,14 +141,22 @@ def cut(
     pixel: ArrayLike,
     geometry: ViewGeometry | None,
     timings: dict[str, float] | None = None,
+    *,
+    anchor: Anchor | None = None,
 ) -> FineTemplate | None:
-    """A new fine template cut at ``pixel``, its relief measured when ``geometry`` is given."""
+    """A new fine template cut at ``pixel``, its relief measured when ``geometry`` is given.
+
+    ``anchor``: the templates it is cut with, whose level-0 crop the backward match uses.
+    """
     import time
 
     if template is None:
         return None
     c = np.asarray(pixel, dtype=np.float64)
-    fine = FineTemplate(template)
+    source: dict[str, Any] = {}
+    if anchor is not None:
+        source = {"anchor_image": anchor.image0, "anchor_mask": anchor.mask0}
+    fine = FineTemplate(template, **source)
     if geometry is None:
         return fine
     t0 = time.perf_counter()
@@ -152,7 +174,7 @@ def cut(
     P = np.asarray(P, dtype=np.float64)
     if P.shape != (len(fine.grid) + 1, 3) or not np.all(np.isfinite(P[-1])):
         return fine
-    return FineTemplate(template, P)
+    return FineTemplate(template, P, **source)
 
 
 def motion(
@@ -228,4 +250,71 @@ def refine(
         return W, False
     out = np.array(W, dtype=np.float64)
     out[:, 2] = np.asarray(res.warp)[:, 2]
+    if params.lk_fine_symmetric:
+        forward = np.hstack([A0, out[:, 2:]])
+        top = None if masks is None else masks[0]
+        back = _backward(fine, pyr[0], top, forward, offsets, params)
+        if back is not None:
+            out[:, 2] = 0.5 * (out[:, 2] + back)
     return out, True
+
+
+def _backward(
+    fine: FineTemplate,
+    image: NDArray[np.float32],
+    mask: NDArray[np.bool_] | None,
+    W: FloatArray,
+    offsets: FloatArray | None,
+    params: TrackerParams,
+) -> FloatArray | None:
+    """The forward answer as the backward match gives it, or None when that match fails.
+
+    The new image's patch around the forward answer ``t`` (``W = [A | t]``, ``A`` the linear
+    map the forward match used) is matched into
+    the anchor image from the anchor's centre ``c``, through ``A^-1``, translation only;
+    offsets ``o`` of the forward motion ``A x + t + o(x)`` become ``-A^-1 o(A^-1 y)`` at the
+    patch's offsets ``y``. Landing at ``c + d`` puts the anchor's centre at ``t - A d``.
+    """
+    import cv2
+
+    from rovertrack.tracking.lk import make_template, track_affine
+
+    if fine.anchor_image is None:
+        return None
+    h = fine.template.half_sizes[0]
+    t, A = W[:, 2], W[:, :2]
+    H, Wd = image.shape
+    if not (h + 2 <= t[0] <= Wd - h - 3 and h + 2 <= t[1] <= H - h - 3):
+        return None
+    patch = make_template(image, t, h, levels=1, mask=mask)
+    if not patch.usable[0]:
+        return None
+    A_inv = np.linalg.inv(A)
+    offsets_back = None
+    if offsets is not None:
+        # The forward offsets as a (n, n) two-channel image over the anchor's grid, sampled
+        # where the patch's offsets come from.
+        lv, lp = fine.template._levels[0], patch._levels[0]
+        n = 2 * lv.half + 1
+        field = np.asarray(offsets, dtype=np.float32).reshape(n, n, 2)
+        x0 = np.stack([lp.grid_u, lp.grid_v], axis=-1).astype(np.float64) @ A_inv.T
+        mx = (x0[:, 0] - float(lv.grid_u.min())).astype(np.float32)[None]
+        my = (x0[:, 1] - float(lv.grid_v.min())).astype(np.float32)[None]
+        o = cv2.remap(field, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
+        offsets_back = -(np.asarray(o, dtype=np.float64) @ A_inv.T)
+    c = np.asarray(fine.template.centre, dtype=np.float64)
+    res = track_affine(
+        patch,
+        [fine.anchor_image],
+        np.hstack([A_inv, c[:, None]]),
+        masks=None if fine.anchor_mask is None else [fine.anchor_mask],
+        max_iterations=params.lk_max_iterations,
+        eps_px=_EPS_PX,
+        step_limit_px=params.lk_fine_step_px,
+        affine=False,
+        offsets=offsets_back,
+    )
+    if res.status != "ok" or not float(res.zncc) >= params.lk_fine_min_zncc:
+        return None
+    d = np.asarray(res.warp, dtype=np.float64)[:, 2] - c
+    return np.asarray(t - A @ d, dtype=np.float64)

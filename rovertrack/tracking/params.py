@@ -121,6 +121,13 @@ class TrackerParams:
     lk_relief : bool
         Follow the relief measured under the fine template from the stereo pair
         (:mod:`rovertrack.tracking.relief`) when the runner gives the view's geometry.
+    lk_fine_symmetric : bool
+        The fine stage's answer is the mean of its forward match (the anchor's patch in the
+        new image) and its backward one (the new image's patch, at the forward answer,
+        matched into the anchor image), whose errors from the two images' different
+        resolution and view partly cancel (:func:`~rovertrack.tracking.fine.refine`). On the
+        benchmark it took the last mast images from 0.84 to 0.69 px median (9 of 11 under
+        1 px, from 8) and the held-out ones from 1.46 to 1.20 px.
     """
 
     ncc_level: int = 2
@@ -151,6 +158,7 @@ class TrackerParams:
     lk_fine_step_px: float = 1.0
     lk_fine_min_zncc: float = 0.85
     lk_relief: bool = True
+    lk_fine_symmetric: bool = True
 
     def __post_init__(self) -> None:
         hints = get_type_hints(type(self))

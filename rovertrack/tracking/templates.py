@@ -46,6 +46,10 @@ class Anchor:
     lk: tuple[AffineTemplate, ...]
     lk_fine: tuple[AffineTemplate, ...]  # the same at level 0 only (empty for lk_levels 1)
     small: AffineTemplate | None = None  # the final translation-only template
+    # The level-0 crop the templates were cut from (what LK matches: locally normalised),
+    # and its validity; pixel p of the image is p - origin there.
+    image0: NDArray[np.float32] | None = None
+    mask0: NDArray[np.bool_] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,6 +147,8 @@ def cut_anchor(
         lk=lk,
         lk_fine=fine,
         small=small,
+        image0=crop.lk_images[0],
+        mask0=crop.masks[0],
     )
 
 

@@ -325,7 +325,7 @@ class Tracker:
         img, m = self._checked(image, mask)
         q = _check_pixel(pixel, img.shape)
         anchor = cut_anchor(img, m, q, self.params)
-        fine = fine_stage.cut(anchor.small, q, self._relief_source(geometry))
+        fine = fine_stage.cut(anchor.small, q, self._relief_source(geometry), anchor=anchor)
         self._state = _State(anchor, np.eye(2), lost=False, fine=fine)
         self._saved = None
 
@@ -598,7 +598,7 @@ class Tracker:
         faded = zncc < ref - p.reanchor_zncc_drop or zncc < p.reanchor_min_zncc
         if self._out_of_scale(A_new) or faded:
             anchor = cut_anchor(img, m, W[:, 2].copy(), p)
-            fine = fine_stage.cut(anchor.small, W[:, 2], geometry, timings)
+            fine = fine_stage.cut(anchor.small, W[:, 2], geometry, timings, anchor=anchor)
             new = _State(anchor, np.eye(2), lost=False, fine=fine)
             notes.append("reanchored")
         elif match.score < p.reanchor_min_ncc:

@@ -30,11 +30,13 @@ lk_combine: {type: categorical, choices: [median, largest]}
 lk_affine: {type: categorical, choices: [true, false]}
 
 # The fine stage: a small translation-only template after the large ones (0: off), its step
-# limit and ZNCC floor, and whether it follows the stereo relief under it.
+# limit and ZNCC floor, whether it follows the stereo relief under it, and whether its answer
+# averages the forward and the backward match.
 lk_fine_half_px: {type: categorical, choices: [0, 4, 5, 6, 7, 8]}
 lk_fine_step_px: {type: float, low: 0.5, high: 2.0}
 lk_fine_min_zncc: {type: float, low: 0.6, high: 0.95}
 lk_relief: {type: categorical, choices: [true, false]}
+lk_fine_symmetric: {type: categorical, choices: [true, false]}
 
 # Checks and template policy: the 3D check's distance, and the re-anchor rules (new templates
 # when a singular value of the warp leaves [1 / reanchor_scale, reanchor_scale], or when the

@@ -113,3 +113,74 @@ def test_fine_template_ignores_a_bad_surface(bad: str):
     T = make_template(img, np.array([100.0, 100.0]), 6, levels=1)
     fine = cut(T, np.array([100.0, 100.0]), _Bad(2.0))
     assert fine is not None and fine.points is None
+
+
+def _bend(x: np.ndarray, k: float) -> np.ndarray:
+    """A non-affine displacement, zero and flat at the centre: ``k (x_u x_v, x_u^2)``, fading
+    out past ~20 px."""
+    fade = np.exp(-(x**2).sum(axis=-1, keepdims=True) / (2 * 20.0**2))
+    return k * np.stack([x[:, 0] * x[:, 1], x[:, 0] ** 2], axis=-1) * fade
+
+
+def _warped_pair(k: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """An image, and the same seen through ``q = c_b + A (p - c_a) + o(p - c_a)`` with the
+    non-affine ``o = _bend``."""
+    import cv2
+
+    rng = np.random.default_rng(3)
+    a = cv2.GaussianBlur(rng.random((160, 160)).astype(np.float32), (0, 0), 1.5)
+    c_a, c_b = np.array([80.3, 79.6]), np.array([82.1, 77.4])
+    A = np.array([[1.12, 0.03], [-0.02, 1.08]])
+    vv, uu = np.mgrid[0:160, 0:160].astype(np.float64)
+    q = np.stack([uu.ravel(), vv.ravel()], axis=-1)
+    p = c_a + (q - c_b) @ np.linalg.inv(A).T
+    for _ in range(30):  # p = c_a + A^-1 (q - c_b - o(p - c_a)), a contraction here
+        p = c_a + (q - c_b - _bend(p - c_a, k)) @ np.linalg.inv(A).T
+    mx, my = (p[:, i].reshape(160, 160).astype(np.float32) for i in (0, 1))
+    b = cv2.remap(a, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+    return a, np.asarray(b, dtype=np.float32), np.stack([c_a, c_b]), A
+
+
+@pytest.mark.parametrize("k", [0.0, 0.01])
+def test_the_backward_match_finds_the_forward_answer(k: float) -> None:
+    """Forward, backward and their mean recover a known motion, its non-affine part too
+    (ignoring that part, k = 0.01, puts the backward answer 0.15 px off)."""
+    from rovertrack.tracking.fine import _backward, refine
+    from rovertrack.tracking.params import TrackerParams
+
+    a, b, (c_a, c_b), A = _warped_pair(k)
+    fine = FineTemplate(make_template(a, c_a, 6, levels=1), anchor_image=a)
+    x = fine.grid
+    offsets = _bend(x, k)
+    moved = (offsets, A, np.ones(len(x), dtype=bool))
+    truth = np.hstack([A, c_b[:, None]])
+    back = _backward(fine, b, None, truth, offsets, TrackerParams())
+    assert back is not None
+    np.testing.assert_allclose(back, c_b, atol=0.02)
+    start = truth.copy()
+    start[:, 2] += [0.4, -0.3]
+    for symmetric in (False, True):
+        params = TrackerParams(lk_fine_symmetric=symmetric)
+        got, refined = refine(fine, [b], None, start, params, moved)
+        assert refined
+        np.testing.assert_allclose(got[:, 2], c_b, atol=0.02)
+        np.testing.assert_array_equal(got[:, :2], start[:, :2])  # the linear part is kept
+
+
+def test_without_a_backward_match_the_answer_is_the_forward_one() -> None:
+    from rovertrack.tracking.fine import _backward, refine
+    from rovertrack.tracking.params import TrackerParams
+
+    a, b, (c_a, c_b), A = _warped_pair(0.0)
+    bare = FineTemplate(make_template(a, c_a, 6, levels=1))  # no anchor image
+    truth = np.hstack([A, c_b[:, None]])
+    assert _backward(bare, b, None, truth, None, TrackerParams()) is None
+    start = truth.copy()
+    start[:, 2] += [0.4, -0.3]
+    forward, _ = refine(bare, [b], None, start, TrackerParams(lk_fine_symmetric=False), None)
+    got, _ = refine(bare, [b], None, start, TrackerParams(), None)
+    np.testing.assert_array_equal(got, forward)
+    far = truth.copy()
+    far[:, 2] = [3.0, 3.0]  # the patch there is not the anchor's: the backward match fails
+    with_anchor = FineTemplate(bare.template, anchor_image=a)
+    assert _backward(with_anchor, b, None, far, None, TrackerParams()) is None
