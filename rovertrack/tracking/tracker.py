@@ -24,7 +24,9 @@ and then, for every new image and the prediction of the target's pixel there
 3b. **fine stage** (:mod:`rovertrack.tracking.fine`): one small template
    (``lk_fine_half_px``, level 0, translation only, each pixel matched where its own 3D
    point projects when the runner gives the view's geometry) refines the combined answer;
-   it removes most of the bias the patch's relief gives the large templates (below);
+   it removes most of the bias the patch's relief gives the large templates (below); with
+   ``lk_fine_symmetric`` its answer averages that match and the backward one (the new image's
+   patch matched into the anchor image);
 4. **status**: LK ok -> ``"tracked"``; LK failed but NCC ok -> ``"fallback"`` with the NCC pixel
    and LK's reason; NCC failed -> ``"lost"`` with NCC's reason.
 
@@ -73,9 +75,13 @@ true warp) ends 0.1-1 px m off (px times range) per stop, with the same sign at 
 for one rock (its relief within the template, whose parallax no affine warp follows; it grows
 with the template's size), so ~10 re-anchors over a 10 m approach left the last images
 1.5-3 px off. The fine stage's small template, matched through the relief measured under it
-(:mod:`rovertrack.tracking.relief`), leaves 0.8 px (median; see docs/benchmarks.md). With the
-true range maps instead of the stereo relief it would leave 0.4 px: the rest is the stereo's.
-A new fine template is cut (and its relief measured) with every re-anchor.
+(:mod:`rovertrack.tracking.relief`), leaves 0.8 px (median), and averaged with its backward
+match 0.7 px (see docs/benchmarks.md). With the true range maps instead of the stereo relief
+the forward match alone would leave 0.4 px. What is left is mostly set far away: on seed07 the
+answer sits 2.2 mm from the target on the rock by the fourth stop (0.15 px at 7.3 m, where
+the rock's face is seen 61 deg from its normal) and 3.7 mm at the end, where that offset, seen
+head-on from 1.2 m, is 3.9 px (rovertrack.evaluation.metrics.surface_offset). A new fine
+template is cut (and its relief measured) with every re-anchor.
 
 Template sizes
 --------------
@@ -91,14 +97,15 @@ level) is retried at level 0 alone from the NCC answer.
 Speed
 -----
 Only a crop of each image around the search window (plus the templates' reach) is normalised
-and filtered into a pyramid, never the whole image. On the benchmark (1024x1024, one core) an
-update takes 5.1-7.8 ms median over seven runs on this shared machine, 1.3-1.7 times the update
-without the fine stage (normalisation and pyramid ~0.9, NCC ~0.6, Lucas-Kanade with the fine
-stage ~2.5 ms in a quiet run); the relief under
-a new fine template, at the designation and at re-anchors (~40 % of the updates), adds ~10 ms
-median to those (the centre's stereo match and the per-pixel disparities; the partner image
-and the rectified pair are the runner's, shared with its 3D check, which is not counted
-either).
+and filtered into a pyramid, never the whole image. On the benchmark (1024x1024, one core,
+two jobs at a time on this shared two-core machine) an update takes 3.6-6.0 ms median: the
+machine's speed varies by 30-40 % over an hour (CSRT took 29-39 ms in the same runs). In one
+run the fine stage's backward match added 1.1 ms (6.0 against 4.9 ms without it; normalisation
+and pyramid ~0.7, NCC ~0.5, Lucas-Kanade with the fine stage ~1.5-2 ms in a quiet run). The
+relief under a new fine template, at the designation and at re-anchors (~45 % of the updates),
+adds 6-9 ms median to those (the centre's stereo match and the per-pixel disparities; the
+partner image and the rectified pair are the runner's, shared with its 3D check, which is not
+counted either); the median update is one without it.
 """
 
 from __future__ import annotations
