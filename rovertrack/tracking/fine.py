@@ -226,7 +226,6 @@ def refine(
     moved: tuple[FloatArray, FloatArray, NDArray[np.bool_]] | None,
 ) -> tuple[FloatArray, bool]:
     """``W`` with the fine template's translation, and whether it refined (else ``W``)."""
-    from rovertrack.tracking.lk import track_affine
 
     if fine is None:
         return W, False
@@ -235,24 +234,14 @@ def refine(
     if moved is not None:
         offsets, A0, known = moved
         template = fine.with_known(known)
-    res = track_affine(
-        template,
-        pyr[:1],
-        np.hstack([A0, W[:, 2:]]),
-        masks=None if masks is None else masks[:1],
-        max_iterations=params.lk_max_iterations,
-        eps_px=_EPS_PX,
-        step_limit_px=params.lk_fine_step_px,
-        affine=False,
-        offsets=offsets,
-    )
-    if res.status != "ok" or not float(res.zncc) >= params.lk_fine_min_zncc:
+    top = None if masks is None else masks[0]
+    t = _match(template, pyr[0], top, np.hstack([A0, W[:, 2:]]), offsets, params)
+    if t is None:
         return W, False
     out = np.array(W, dtype=np.float64)
-    out[:, 2] = np.asarray(res.warp)[:, 2]
+    out[:, 2] = t
     if params.lk_fine_symmetric:
         forward = np.hstack([A0, out[:, 2:]])
-        top = None if masks is None else masks[0]
         back = _backward(fine, pyr[0], top, forward, offsets, params)
         if back is not None:
             out[:, 2] = 0.5 * (out[:, 2] + back)
@@ -277,7 +266,7 @@ def _backward(
     """
     import cv2
 
-    from rovertrack.tracking.lk import make_template, track_affine
+    from rovertrack.tracking.lk import make_template
 
     if fine.anchor_image is None:
         return None
@@ -303,18 +292,38 @@ def _backward(
         o = cv2.remap(field, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
         offsets_back = -(np.asarray(o, dtype=np.float64) @ A_inv.T)
     c = np.asarray(fine.template.centre, dtype=np.float64)
+    landed = _match(
+        patch, fine.anchor_image, fine.anchor_mask, np.hstack([A_inv, c[:, None]]),
+        offsets_back, params,
+    )  # fmt: skip
+    if landed is None:
+        return None
+    return np.asarray(t - A @ (landed - c), dtype=np.float64)
+
+
+def _match(
+    template: AffineTemplate,
+    image: NDArray[np.float32],
+    mask: NDArray[np.bool_] | None,
+    warp0: FloatArray,
+    offsets: FloatArray | None,
+    params: TrackerParams,
+) -> FloatArray | None:
+    """The fine stage's match: translation only from ``warp0``, its own step limit; the
+    template's centre in ``image``, or None when it fails or its ZNCC is under the floor."""
+    from rovertrack.tracking.lk import track_affine
+
     res = track_affine(
-        patch,
-        [fine.anchor_image],
-        np.hstack([A_inv, c[:, None]]),
-        masks=None if fine.anchor_mask is None else [fine.anchor_mask],
+        template,
+        [image],
+        warp0,
+        masks=None if mask is None else [mask],
         max_iterations=params.lk_max_iterations,
         eps_px=_EPS_PX,
         step_limit_px=params.lk_fine_step_px,
         affine=False,
-        offsets=offsets_back,
+        offsets=offsets,
     )
     if res.status != "ok" or not float(res.zncc) >= params.lk_fine_min_zncc:
         return None
-    d = np.asarray(res.warp, dtype=np.float64)[:, 2] - c
-    return np.asarray(t - A @ d, dtype=np.float64)
+    return np.asarray(res.warp, dtype=np.float64)[:, 2].copy()
