@@ -55,6 +55,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rovertrack.calib.base import FloatArray
+from rovertrack.calib.stereo import RectificationCache
 from rovertrack.errors import ConfigError, DatasetError, ShapeError
 from rovertrack.geometry import skew
 from rovertrack.tracking.handoff_start import start_body_tracker
@@ -157,6 +158,9 @@ class _Runner:
         self.joint_cov = np.eye(2) * joint_sigma_rad**2
         self.target: _Target | None = None
         self._stereo: dict[tuple[int, str], StereoInputs | None] = {}
+        # Each stereo pair keeps its own geometry as the head and the rover move: its
+        # rectification is found once and moved (calib.stereo.RectificationCache).
+        self._rectify = RectificationCache()
 
     def stereo_view_inputs(self, cap: Capture) -> Callable[[], tuple[StereoInputs | None, float]]:
         """For :class:`StereoView`: the capture's stereo inputs, and the ms spent making them.
@@ -179,8 +183,6 @@ class _Runner:
         without a partner) and the milliseconds this call spent reading the partner image
         and rectifying the pair (0 when they were made already).
         """
-        from rovertrack.calib.stereo import rectify_pair
-
         key = (cap.frame, cap.camera)
         read_ms = rectify_ms = 0.0
         if key not in self._stereo:
@@ -199,7 +201,7 @@ class _Runner:
                     left_model = tr.camera_model(cap, "rover")
                     right_model = tr.camera_model(cap_r, "rover")
                     t0 = time.perf_counter()
-                    pair = rectify_pair(left_model, right_model)
+                    pair = self._rectify(left_model, right_model)
                     rectify_ms = 1e3 * (time.perf_counter() - t0)
                     got = StereoInputs(left_model, right_model, image_r, pair)
             while len(self._stereo) >= 2:

@@ -584,3 +584,47 @@ def test_sgbm_on_rendered_plane(kind: str) -> None:
     centre = ok & (np.abs(depth_true - 5.0) < 0.25)
     assert centre.sum() > 1000
     assert np.median(np.abs(depth[centre] - depth_true[centre])) < 0.05  # m
+
+
+# --------------------------------------------------------------------------- the cache
+def test_the_cache_equals_rectify_pair_for_a_pair_moved_rigidly(kind: str) -> None:
+    """A pan-tilt head turning both cameras: one rectification, moved, equals a new one."""
+    from rovertrack.calib.stereo import RectificationCache
+
+    left, right = _models(kind)
+    options = {"nominal_range_m": 3.0} if kind.endswith("cahvore") else {}
+    cache = RectificationCache()
+    for yaw, pitch, shift in ((0.0, 0.0, 0.0), (0.4, -0.2, 0.3), (-0.7, 0.5, -1.2)):
+        T = _pose(np.array([shift, 0.5 * shift, 0.1]), yaw, pitch, 0.05)
+        ml, mr = left.transformed(T, frame=FRAME), right.transformed(T, frame=FRAME)
+        got, want = cache(ml, mr, **options), rectify_pair(ml, mr, **options)
+        assert got.focal_px == pytest.approx(want.focal_px, rel=1e-9)
+        assert got.baseline_m == pytest.approx(want.baseline_m, rel=1e-12)
+        np.testing.assert_allclose(got.T_frame_from_rect, want.T_frame_from_rect, atol=1e-9)
+        assert got.original_left is ml and got.frame == want.frame == FRAME
+        pts = ml.unproject(np.array([[100.0, 200.0], [900.0, 700.0]]))
+        P = pts[0] + 2.5 * pts[1]
+        for a, b in ((got.left, want.left), (got.right, want.right)):
+            np.testing.assert_allclose(a.project(P), b.project(P), atol=1e-6)
+    assert (cache.misses, cache.hits) == (1, 2)
+    # The remap tables are pixel to pixel: the moved pair's are the first one's.
+    got_x, _ = cache(*_models(kind), **options).remap_tables("left")
+    want_x, _ = rectify_pair(*_models(kind), **options).remap_tables("left")
+    np.testing.assert_allclose(got_x, want_x, atol=1e-3, equal_nan=True)
+
+
+def test_the_cache_tells_pairs_apart() -> None:
+    from rovertrack.calib.stereo import RectificationCache
+
+    left, right = _models("mast_cahv")
+    shift = np.eye(4)
+    shift[1, 3] = 0.05  # the right camera 5 cm farther along y: another baseline
+    wider = right.transformed(shift, frame=FRAME)
+    cache = RectificationCache(size=1)
+    a = cache(left, right)
+    b = cache(left, wider)
+    assert cache.misses == 2 and b.baseline_m != pytest.approx(a.baseline_m)
+    assert cache(left, right).baseline_m == pytest.approx(a.baseline_m)
+    assert cache.misses == 3  # size 1: the first geometry was dropped
+    with pytest.raises(CalibrationError, match="different frames"):
+        cache(left, right.transformed(np.eye(4), frame="other"))
