@@ -52,6 +52,7 @@ scene at every level, but never under 9x9 pixels). The tracker runs one template
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -61,6 +62,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from rovertrack.calib.base import FloatArray
 from rovertrack.errors import ShapeError
+from rovertrack.tracking import _lk_jit
 from rovertrack.tracking.lk_template import (
     _MIN_RCOND,
     _MIN_VALID_FRACTION,
@@ -196,6 +198,9 @@ _Warp = tuple[float, float, float, float, float, float]
 # Level-0 offsets (2, N) (u row, v row), and their extremes (min u, max u, min v, max v).
 _Offsets = tuple[NDArray[np.float32], tuple[float, float, float, float]]
 _NO_PAD = (0.0, 0.0, 0.0, 0.0)
+# The iterations run compiled (numba) when it is installed; set ROVERTRACK_LK_PYTHON=1 to run
+# the Python loop instead (the two agree to ~1e-4 px; tests/tracking/test_lk.py).
+_COMPILED = _lk_jit.AVAILABLE and not os.environ.get("ROVERTRACK_LK_PYTHON")
 
 
 def _corner_move(half: int, w0: _Warp, w1: _Warp) -> float:
@@ -335,6 +340,80 @@ def _evaluate(
     return math.sqrt(float(r @ r) / r.size), zncc
 
 
+def _level(
+    lv: _Level,
+    img: NDArray[np.float32],
+    mask: NDArray[np.bool_] | None,
+    start: _Warp,
+    affine: bool,
+    offsets: _Offsets | None,
+    max_iterations: int,
+    eps: float,
+    step_limit_px: float,
+) -> tuple[str, _Warp, int, float]:
+    """One level's iterations from ``start``: (failure status or "", warp, iterations, move)."""
+    w, move, it = start, 0.0, 0
+    for _ in range(max_iterations):
+        it += 1
+        status, dp = _solve(lv, img, mask, w, affine, offsets)
+        if dp is None:
+            return status, w, it, move
+        new = _compose_inverse(w, dp)
+        det = new[0] * new[3] - new[1] * new[2]
+        if not (math.isfinite(sum(new)) and _DET_RANGE[0] < det < _DET_RANGE[1]):
+            return "degenerate", w, it, move
+        step = _corner_move(lv.half, w, new)
+        w = new
+        move = _corner_move(lv.half, start, w)
+        if step < eps or move > _EARLY_STOP * step_limit_px:
+            break
+    return "", w, it, move
+
+
+_NO_MASK = np.zeros((1, 1), dtype=np.bool_)
+_NO_OFFSETS = np.zeros((2, 1), dtype=np.float32)
+_CODES = {
+    _lk_jit.OK: "",
+    _lk_jit.OUTSIDE: "outside_image",
+    _lk_jit.SINGULAR: "singular",
+    _lk_jit.DIVERGED: "diverged",
+    _lk_jit.DEGENERATE: "degenerate",
+}
+
+
+def _mask_args(mask: NDArray[np.bool_] | None) -> tuple[NDArray[np.bool_], bool]:
+    return (_NO_MASK, False) if mask is None else (np.ascontiguousarray(mask), True)
+
+
+def _offset_args(offsets: _Offsets | None) -> tuple[NDArray[np.float32], bool]:
+    return (_NO_OFFSETS, False) if offsets is None else (offsets[0], True)
+
+
+def _level_compiled(
+    lv: _Level,
+    img: NDArray[np.float32],
+    mask: NDArray[np.bool_] | None,
+    start: _Warp,
+    affine: bool,
+    offsets: _Offsets | None,
+    max_iterations: int,
+    eps: float,
+    step_limit_px: float,
+) -> tuple[str, _Warp, int, float]:
+    """:func:`_level` compiled (:mod:`rovertrack.tracking._lk_jit`), the same steps."""
+    sd, h_inv, hessian = (
+        (lv.sd, lv.h_inv[0], lv.hessian) if affine else (lv.sd_t, lv.h_inv[1], lv.hessian_t)
+    )
+    code, w, it, move = _lk_jit.level_loop(
+        np.ascontiguousarray(img), *_mask_args(mask), lv.grid, lv.values, lv.valid, lv.n_valid,
+        sd, h_inv, hessian, affine, *_offset_args(offsets), np.array(start), lv.half,
+        max_iterations, eps, _EARLY_STOP * step_limit_px,
+        float(max(_MIN_VALID_FRACTION * lv.valid.size, 9)), _GAIN_RANGE[0], _GAIN_RANGE[1],
+        _DET_RANGE[0], _DET_RANGE[1], _MIN_RCOND,
+    )  # fmt: skip
+    return _CODES[int(code)], tuple(float(v) for v in w), int(it), float(move)  # type: ignore[return-value]
+
+
 def track_affine(
     template: AffineTemplate,
     pyramid: Sequence[NDArray[Any]],
@@ -443,25 +522,25 @@ def track_affine(
             continue
         tk = to_level(t_level0, k)
         start: _Warp = (a00, a01, a10, a11, float(tk[0]), float(tk[1]))
-        w = start
-        move = 0.0
-        for _ in range(int(max_iterations)):
-            iterations += 1
-            status, dp = _solve(lv, imgs[k], ms[k], w, affine, off0 if k == 0 else None)
-            if dp is None:
-                if k == 0 or status == "diverged":
-                    return failure(status, f"level {k}: {_WHY[status]}", iterations)  # type: ignore[arg-type]
-                w, move = start, 0.0  # a coarse level without enough valid pixels is skipped
-                break
-            new = _compose_inverse(w, dp)
-            det = new[0] * new[3] - new[1] * new[2]
-            if not (math.isfinite(sum(new)) and _DET_RANGE[0] < det < _DET_RANGE[1]):
-                return failure("diverged", f"level {k}: the warp degenerated", iterations)
-            step = _corner_move(lv.half, w, new)
-            w = new
-            move = _corner_move(lv.half, start, w)
-            if step < (eps_px if k == 0 else coarse_eps_px) or move > _EARLY_STOP * step_limit_px:
-                break
+        eps = eps_px if k == 0 else coarse_eps_px
+        offsets_k = off0 if k == 0 else None
+        if _COMPILED:
+            status, w, n_it, move = _level_compiled(
+                lv, imgs[k], ms[k], start, affine, offsets_k, int(max_iterations), eps,
+                step_limit_px,
+            )  # fmt: skip
+        else:
+            status, w, n_it, move = _level(
+                lv, imgs[k], ms[k], start, affine, offsets_k, int(max_iterations), eps,
+                step_limit_px,
+            )  # fmt: skip
+        iterations += n_it
+        if status == "degenerate":
+            return failure("diverged", f"level {k}: the warp degenerated", iterations)
+        if status:
+            if k == 0 or status == "diverged":
+                return failure(status, f"level {k}: {_WHY[status]}", iterations)  # type: ignore[arg-type]
+            w, move = start, 0.0  # a coarse level without enough valid pixels is skipped
         if move > step_limit_px:
             limited.append(f"level {k}: corners moved {move:.2f} px > {step_limit_px:g} px")
             limited_levels.append(k)
@@ -470,7 +549,13 @@ def track_affine(
         t_level0 = from_level(np.array(w[4:]), k)
     final: _Warp = (a00, a01, a10, a11, float(t_level0[0]), float(t_level0[1]))
     warp = np.array([[a00, a01, final[4]], [a10, a11, final[5]]])
-    rms, zncc = _evaluate(lv0, imgs[0], ms[0], final, off0)
+    if _COMPILED:
+        rms, zncc = _lk_jit.evaluate(
+            imgs[0], *_mask_args(ms[0]), lv0.grid, lv0.values, lv0.valid,
+            *_offset_args(off0), np.array(final),
+        )  # fmt: skip
+    else:
+        rms, zncc = _evaluate(lv0, imgs[0], ms[0], final, off0)
     if limited:
         reason = "; ".join(limited) + ", kept the previous warp"
         return LKResult("step_limit", reason, warp, iterations, rms, zncc, tuple(limited_levels))

@@ -592,7 +592,7 @@ def test_the_cache_equals_rectify_pair_for_a_pair_moved_rigidly(kind: str) -> No
     from rovertrack.calib.stereo import RectificationCache
 
     left, right = _models(kind)
-    options = {"nominal_range_m": 3.0} if kind.endswith("cahvore") else {}
+    options: dict[str, Any] = {"nominal_range_m": 3.0} if kind.endswith("cahvore") else {}
     cache = RectificationCache()
     for yaw, pitch, shift in ((0.0, 0.0, 0.0), (0.4, -0.2, 0.3), (-0.7, 0.5, -1.2)):
         T = _pose(np.array([shift, 0.5 * shift, 0.1]), yaw, pitch, 0.05)

@@ -8,6 +8,8 @@ between the estimated and the true warp, level-0 pixels.
 
 from __future__ import annotations
 
+from typing import Any
+
 import cv2
 import numpy as np
 import pytest
@@ -18,6 +20,12 @@ from rovertrack.tracking.lk import AffineTemplate, LKResult, make_template, trac
 from rovertrack.tracking.pyramid import build_pyramid, to_level
 
 SIZE = (512, 512)
+
+
+def _lk_available() -> bool:
+    from rovertrack.tracking import _lk_jit
+
+    return bool(_lk_jit.AVAILABLE)
 
 
 def texture(name: str = "gravel") -> np.ndarray:
@@ -403,3 +411,56 @@ def test_the_bounding_box_test_never_accepts_a_sample_the_exact_test_rejects() -
                 accepted += 1
                 assert _inside_and_valid(img.shape, m, mx, my).all()
     assert accepted > 300  # the fast path is taken often enough to have been tested
+
+
+# --------------------------------------------------------------------------- compiled loop
+def _both(monkeypatch: pytest.MonkeyPatch, *args: Any, **kwargs: Any) -> tuple[Any, Any]:
+    """track_affine with the compiled iterations and with the Python loop."""
+    import rovertrack.tracking.lk as lk
+
+    monkeypatch.setattr(lk, "_COMPILED", True)
+    fast = track_affine(*args, **kwargs)
+    monkeypatch.setattr(lk, "_COMPILED", False)
+    slow = track_affine(*args, **kwargs)
+    return fast, slow
+
+
+@pytest.mark.skipif(not _lk_available(), reason="numba is not installed")
+def test_the_compiled_iterations_are_the_python_ones(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Same status, iterations and warp on every kind of case: affine and translation only,
+    masks, offsets, a step-limited level, the template off the image. The warps agree to
+    1e-4 px: both sample at float32 positions (3e-5 px apart at 250 px), summed in another
+    order."""
+    rng = np.random.default_rng(11)
+    img = noisy(texture(), rng)
+    c = np.array([256.4, 250.7])
+    M = affine_about(c, 3.0, 1.06, 0.02, np.array([1.3, -0.8]))
+    new = noisy(warp_image(img, M), rng)
+    mask = np.ones(new.shape, dtype=bool)
+    mask[c[1].astype(int) + 2 : c[1].astype(int) + 9, :] = False  # a band through the template
+    pyr, masks = build_pyramid(new, 3, mask=mask)
+    T = make_template(img, c, 10, levels=3)
+    offsets = 0.05 * rng.standard_normal((T._levels[0].grid_u.size, 2))
+    cases: list[tuple[tuple[Any, ...], dict[str, Any]]] = [
+        ((T, pyr, start(c)), {}),
+        ((T, pyr, start(c)), {"masks": masks}),
+        ((T, pyr, start(c)), {"affine": False}),
+        ((T, pyr, start(c)), {"offsets": offsets, "masks": masks}),
+        ((T, pyr, start(c + np.array([4.0, 0.0]))), {"step_limit_px": 0.3}),  # step-limited
+        ((T, pyr, start(np.array([3.0, 3.0]))), {}),  # mostly off the image
+        ((T.finest(), pyr[:1], start(c)), {"max_iterations": 2}),
+    ]
+    for args, kwargs in cases:
+        fast, slow = _both(monkeypatch, *args, **kwargs)
+        assert (fast.status, fast.iterations, fast.limited_levels) == (
+            slow.status,
+            slow.iterations,
+            slow.limited_levels,
+        ), kwargs
+        np.testing.assert_allclose(fast.warp, slow.warp, atol=1e-4)
+        np.testing.assert_allclose([fast.zncc, fast.rms], [slow.zncc, slow.rms], atol=1e-6)
+    assert {r.status for r in (_both(monkeypatch, *a, **k)[0] for a, k in cases)} >= {
+        "ok",
+        "step_limit",
+        "outside_image",
+    }

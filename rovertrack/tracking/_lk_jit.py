@@ -1,0 +1,231 @@
+"""Compiled Lucas-Kanade iterations (numba): the same steps as :mod:`rovertrack.tracking.lk`.
+
+:func:`level_loop` runs the Gauss-Newton iterations of one pyramid level, and :func:`evaluate`
+the final residual and ZNCC, exactly as the Python loop of
+:func:`~rovertrack.tracking.lk.track_affine` does them, without its per-iteration interpreter
+overhead (~30 us an iteration there; a 13x13 template's call of ~6 iterations takes
+~100 us here, mostly the call's own checks, against ~200 us). The bicubic samples reproduce
+``cv2.remap(..., INTER_CUBIC, BORDER_REPLICATE)`` from float maps (OpenCV 5: the cubic
+kernel with ``A = -0.75`` at the exact fraction; replicated borders).
+The two paths agree to ~1e-4 px (float32 sample positions) (``tests/tracking/test_lk.py``).
+
+``AVAILABLE`` is False when numba is not installed; :mod:`rovertrack.tracking.lk` then keeps its
+Python loop.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+try:
+    import numba
+
+    AVAILABLE = True
+except ImportError:  # pragma: no cover - numba is a dependency; this keeps the Python path
+    numba = None  # type: ignore[assignment]
+    AVAILABLE = False
+
+__all__ = ["AVAILABLE", "evaluate", "level_loop"]
+
+# Status codes of level_loop (lk.py turns them into its statuses).
+OK, OUTSIDE, SINGULAR, DIVERGED, DEGENERATE = 0, 1, 2, 3, 4
+
+
+def _jit(fn: Any) -> Any:
+    return numba.njit(cache=True, nogil=True)(fn) if AVAILABLE else fn
+
+
+@_jit
+def _weights(f):  # type: ignore[no-untyped-def]
+    """The cubic kernel (A = -0.75) at the four pixels around a fraction ``f`` in [0, 1)."""
+    A = -0.75
+    c0 = ((A * (f + 1.0) - 5.0 * A) * (f + 1.0) + 8.0 * A) * (f + 1.0) - 4.0 * A
+    c1 = ((A + 2.0) * f - (A + 3.0)) * f * f + 1.0
+    g = 1.0 - f
+    c2 = ((A + 2.0) * g - (A + 3.0)) * g * g + 1.0
+    return c0, c1, c2, 1.0 - c0 - c1 - c2
+
+
+@_jit
+def _sample(img, mask, has_mask, mx, my, out, ok):  # type: ignore[no-untyped-def]
+    """Bicubic samples at (mx, my), as cv2.remap (INTER_CUBIC, BORDER_REPLICATE) takes them
+    from float maps, and whether each sample's 4x4 support is inside the image (one pixel in
+    from the border) and valid."""
+    H, W = img.shape
+    n = mx.shape[0]
+    for i in range(n):
+        x, y = float(mx[i]), float(my[i])
+        ok[i] = (x >= 1.0) and (x < W - 2.0) and (y >= 1.0) and (y < H - 2.0)
+        u0, v0 = math.floor(x), math.floor(y)
+        wx = _weights(x - u0)
+        wy = _weights(y - v0)
+        acc = 0.0
+        for j in range(4):
+            yy = min(max(v0 - 1 + j, 0), H - 1)
+            row = 0.0
+            for k in range(4):
+                xx = min(max(u0 - 1 + k, 0), W - 1)
+                row += img[yy, xx] * wx[k]
+            acc += row * wy[j]
+        out[i] = acc
+        if ok[i] and has_mask:
+            for j in range(-1, 3):
+                for k in range(-1, 3):
+                    if not mask[v0 + j, u0 + k]:
+                        ok[i] = False
+
+
+@_jit
+def level_loop(  # type: ignore[no-untyped-def]
+    img, mask, has_mask, grid, values, valid, n_valid, sd, h_inv, hessian, affine,
+    offsets, has_offsets, start, half, max_iterations, eps, early, min_valid,
+    gain_lo, gain_hi, det_lo, det_hi, min_rcond,
+):  # fmt: skip
+    """One level's iterations from ``start`` (a00, a01, a10, a11, t0, t1).
+
+    Returns (status, warp (6,), iterations, move): status OK with the level's last warp and
+    the corner move from ``start``, or a failure code (the caller decides what it means).
+    """
+    n = grid.shape[1]
+    w = start.copy()
+    mx = np.empty(n, dtype=np.float32)
+    my = np.empty(n, dtype=np.float32)
+    warped = np.empty(n, dtype=np.float32)
+    ok = np.empty(n, dtype=np.bool_)
+    ncol = sd.shape[1]
+    move = 0.0
+    it = 0
+    for _ in range(max_iterations):
+        it += 1
+        a00, a01, a10, a11 = np.float32(w[0]), np.float32(w[1]), np.float32(w[2]), np.float32(w[3])
+        t0, t1 = np.float32(w[4]), np.float32(w[5])
+        for i in range(n):
+            gu, gv = grid[0, i], grid[1, i]
+            px = a00 * gu + a01 * gv + t0
+            py = a10 * gu + a11 * gv + t1
+            if has_offsets:
+                px += offsets[0, i]
+                py += offsets[1, i]
+            mx[i], my[i] = px, py
+        _sample(img, mask, has_mask, mx, my, warped, ok)
+        cnt = 0
+        for i in range(n):
+            ok[i] = ok[i] and valid[i]
+            if ok[i]:
+                cnt += 1
+        if cnt < min_valid:
+            return OUTSIDE, w, it, move
+        b = np.zeros(ncol)
+        for i in range(n):
+            if ok[i]:
+                e = float(warped[i]) - values[i]
+                for c in range(ncol):
+                    b[c] += e * sd[i, c]
+        if cnt == n_valid:
+            x = h_inv @ b
+        else:
+            Hm = hessian.copy()
+            for i in range(n):
+                if valid[i] and not ok[i]:
+                    for r in range(ncol):
+                        for c in range(ncol):
+                            Hm[r, c] -= sd[i, r] * sd[i, c]
+            ev = np.linalg.eigvalsh(Hm)
+            if not (ev[-1] > 0 and ev[0] / ev[-1] >= min_rcond):
+                return SINGULAR, w, it, move
+            x = np.linalg.solve(Hm, b)
+        gain = 1.0 + x[ncol - 2]
+        if not math.isfinite(gain):
+            return DIVERGED, w, it, move
+        gain = min(max(gain, gain_lo), gain_hi)
+        if affine:
+            p0, p1, p2, p3 = x[0] / gain, x[1] / gain, x[2] / gain, x[3] / gain
+            p4, p5 = x[4] / gain, x[5] / gain
+        else:
+            p0 = p1 = p2 = p3 = 0.0
+            p4, p5 = x[0] / gain, x[1] / gain
+        det = (1.0 + p0) * (1.0 + p3) - p1 * p2
+        new = np.empty(6)
+        if not det > 0:
+            new[:] = np.nan
+        else:
+            i00, i01, i10, i11 = (1.0 + p3) / det, -p1 / det, -p2 / det, (1.0 + p0) / det
+            s0, s1 = i00 * p4 + i01 * p5, i10 * p4 + i11 * p5
+            new[0] = w[0] * i00 + w[1] * i10
+            new[1] = w[0] * i01 + w[1] * i11
+            new[2] = w[2] * i00 + w[3] * i10
+            new[3] = w[2] * i01 + w[3] * i11
+            new[4] = w[4] - (w[0] * s0 + w[1] * s1)
+            new[5] = w[5] - (w[2] * s0 + w[3] * s1)
+        dn = new[0] * new[3] - new[1] * new[2]
+        if not (math.isfinite(new.sum()) and det_lo < dn < det_hi):
+            return DEGENERATE, w, it, move
+        step = _corner_move(half, w, new)
+        w = new
+        move = _corner_move(half, start, w)
+        if step < eps or move > early:
+            break
+    return OK, w, it, move
+
+
+@_jit
+def _corner_move(half, w0, w1):  # type: ignore[no-untyped-def]
+    d0, d1, d2, d3 = w1[0] - w0[0], w1[1] - w0[1], w1[2] - w0[2], w1[3] - w0[3]
+    d4, d5 = w1[4] - w0[4], w1[5] - w0[5]
+    su, du = (d0 + d1) * half, (d0 - d1) * half
+    sv, dv = (d2 + d3) * half, (d2 - d3) * half
+    best = max(
+        (d4 - su) ** 2 + (d5 - sv) ** 2,
+        (d4 + du) ** 2 + (d5 + dv) ** 2,
+        (d4 + su) ** 2 + (d5 + sv) ** 2,
+        (d4 - du) ** 2 + (d5 - dv) ** 2,
+    )
+    return math.sqrt(best)
+
+
+@_jit
+def evaluate(img, mask, has_mask, grid, values, valid, offsets, has_offsets, w):  # type: ignore[no-untyped-def]
+    """(rms after gain and bias, zncc) of the warped patch against the template."""
+    n = grid.shape[1]
+    mx = np.empty(n, dtype=np.float32)
+    my = np.empty(n, dtype=np.float32)
+    warped = np.empty(n, dtype=np.float32)
+    ok = np.empty(n, dtype=np.bool_)
+    a00, a01, a10, a11 = np.float32(w[0]), np.float32(w[1]), np.float32(w[2]), np.float32(w[3])
+    t0, t1 = np.float32(w[4]), np.float32(w[5])
+    for i in range(n):
+        px = a00 * grid[0, i] + a01 * grid[1, i] + t0
+        py = a10 * grid[0, i] + a11 * grid[1, i] + t1
+        if has_offsets:
+            px += offsets[0, i]
+            py += offsets[1, i]
+        mx[i], my[i] = px, py
+    _sample(img, mask, has_mask, mx, my, warped, ok)
+    cnt, sw_, st_ = 0, 0.0, 0.0
+    for i in range(n):
+        ok[i] = ok[i] and valid[i]
+        if ok[i]:
+            cnt += 1
+            sw_ += float(warped[i])
+            st_ += values[i]
+    if cnt < 3:
+        return math.nan, math.nan
+    mw, mt = sw_ / cnt, st_ / cnt
+    sww, stt, swt = 0.0, 0.0, 0.0
+    for i in range(n):
+        if ok[i]:
+            a, b = float(warped[i]) - mw, values[i] - mt
+            sww += a * a
+            stt += b * b
+            swt += a * b
+    zncc = swt / math.sqrt(sww * stt) if sww * stt > 0 else math.nan
+    k = swt / stt if stt > 0 else 0.0
+    rr = 0.0
+    for i in range(n):
+        if ok[i]:
+            r = (float(warped[i]) - mw) - k * (values[i] - mt)
+            rr += r * r
+    return math.sqrt(rr / cnt), zncc
