@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import os
+import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,6 +55,9 @@ DEFAULT_STUDY = "rovertrack-tune"
 SQLITE_TIMEOUT_S = 120.0
 #: Seconds between a running trial's heartbeats, and without one before it counts as dead.
 HEARTBEAT_S, GRACE_S = 5, 20
+# Tries at opening a storage whose tables another process is creating at the same moment.
+_SCHEMA_ATTEMPTS = 5
+_SCHEMA_RACES = ("already exists", "alembic_version")
 _ATTR = "rovertrack_tune"  # study user attribute: what the study tunes on
 
 
@@ -129,17 +133,26 @@ def get_storage(url: str) -> Any:
     if sqlite:
         # isolation_level=None: pysqlite emits no BEGIN of its own; _begin_immediate does.
         kwargs = {"connect_args": {"timeout": SQLITE_TIMEOUT_S, "isolation_level": None}}
-    try:
-        with warnings.catch_warnings():
-            # The heartbeat is an "experimental" argument of optuna's RDBStorage (stable since
-            # 2.x in practice); it is what turns a killed worker's trial into FAIL.
-            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            storage = optuna.storages.RDBStorage(
-                url, engine_kwargs=kwargs, heartbeat_interval=HEARTBEAT_S, grace_period=GRACE_S
-            )
-    except (SQLAlchemyError, ImportError, ValueError) as err:  # bad URL, driver, database
-        msg = f"--storage {url}: cannot open the study storage: {err}"
-        raise ConfigError(msg) from err
+    for attempt in range(_SCHEMA_ATTEMPTS):
+        try:
+            with warnings.catch_warnings():
+                # The heartbeat is an "experimental" argument of optuna's RDBStorage (stable
+                # since 2.x in practice); it is what turns a killed worker's trial into FAIL.
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                storage = optuna.storages.RDBStorage(
+                    url, engine_kwargs=kwargs, heartbeat_interval=HEARTBEAT_S, grace_period=GRACE_S
+                )
+            break
+        except (SQLAlchemyError, ImportError, ValueError) as err:  # bad URL, driver, database
+            # Two processes creating the same new database's tables at once: the second's
+            # CREATE TABLE meets the first's ("already exists"), or its schema version row
+            # (alembic_version); opening it again finds them made.
+            racing = any(m in str(err) for m in _SCHEMA_RACES)
+            if racing and attempt + 1 < _SCHEMA_ATTEMPTS:
+                time.sleep(0.2)
+                continue
+            msg = f"--storage {url}: cannot open the study storage: {err}"
+            raise ConfigError(msg) from err
     if sqlite:
         from sqlalchemy import event
 

@@ -253,3 +253,27 @@ def test_defaults_trial_is_queued_again_after_a_failure(
     trials = open_study(config).trials
     assert [t.state.name for t in trials] == ["FAIL", "WAITING"]
     assert trials[1].user_attrs["origin"] == "defaults" and trials[1].params == waiting.params
+
+
+def _open_storage(url: str) -> str:
+    from rovertrack.tuning.study import get_storage
+
+    try:
+        get_storage(url)
+    except ConfigError as err:
+        return str(err)
+    return ""
+
+
+def test_processes_opening_a_new_storage_at_once_all_open_it(tmp_path: Path) -> None:
+    """Tables created by two processes at the same moment: the later CREATE TABLE meets the
+    earlier one's ("already exists", or the schema version row's UNIQUE constraint); get_storage
+    opens the storage again instead of failing (without it this failed at once)."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(4) as pool:
+        pool.map(_open_storage, [f"sqlite:///{tmp_path / 'warm.db'}"])  # start the workers
+        for k in range(6):
+            url = f"sqlite:///{tmp_path / f'new{k}.db'}"
+            assert pool.map(_open_storage, [url] * 4) == [""] * 4
