@@ -498,25 +498,23 @@ _SIGNATURE_POINTS = np.array(
 _SIGNATURE_PX = 1e-6
 
 
-def _pair_frame(left: CameraModel, right: CameraModel) -> FloatArray:
+def _pair_frame(left: CameraModel, right: CameraModel) -> FloatArray | None:
     """``T_frame_from_pair``: origin at the left centre, x along the baseline, z along the left
-    optical axis made perpendicular to it (moves rigidly with the two cameras)."""
+    optical axis made perpendicular to it (moves rigidly with the two cameras). None for a
+    pair :func:`rectify_pair` refuses (no baseline, or one along the view)."""
     c_l, a_l = _centre_and_axis(left, "left")
     c_r, _ = _centre_and_axis(right, "right")
     b = c_r - c_l
     nb = float(np.linalg.norm(b))
     if nb < _MIN_BASELINE_M:
-        msg = f"rectify_pair: baseline {nb:.3g} m is (nearly) zero; no stereo pair"
-        raise CalibrationError(msg)
+        return None
     x = b / nb
     z = a_l - float(a_l @ x) * x
     nz = float(np.linalg.norm(z))
     if nz < _MIN_SIN_BASELINE_AXIS:
-        msg = "rectify_pair: the baseline is within ~15 deg of the viewing direction"
-        raise CalibrationError(msg)
-    z /= nz
+        return None
     T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    T[:3, :3] = np.column_stack([x, np.cross(z / nz, x), z / nz])
     T[:3, 3] = c_l
     return T
 
@@ -553,9 +551,9 @@ class RectificationCache:
 
     def __call__(self, left: CameraModel, right: CameraModel, **options: Any) -> RectifiedPair:
         """``rectify_pair(left, right, **options)``, from the cache when it can."""
-        if left.frame != right.frame:
-            return rectify_pair(left, right, **options)  # raises
-        T = _pair_frame(left, right)
+        T = _pair_frame(left, right) if left.frame == right.frame else None
+        if T is None:
+            return rectify_pair(left, right, **options)  # raises, saying why
         T_pair_from_frame = np.linalg.inv(T)
         l0 = left.transformed(T_pair_from_frame, frame="pair")
         r0 = right.transformed(T_pair_from_frame, frame="pair")

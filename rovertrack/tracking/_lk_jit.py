@@ -28,7 +28,7 @@ except ImportError:  # pragma: no cover - numba is a dependency; this keeps the 
     numba = None  # type: ignore[assignment]
     AVAILABLE = False
 
-__all__ = ["AVAILABLE", "evaluate", "level_loop"]
+__all__ = ["AVAILABLE", "compose_inverse", "corner_move", "evaluate", "level_loop"]
 
 # Status codes of level_loop (lk.py turns them into its statuses).
 OK, OUTSIDE, SINGULAR, DIVERGED, DEGENERATE = 0, 1, 2, 3, 4
@@ -36,6 +36,64 @@ OK, OUTSIDE, SINGULAR, DIVERGED, DEGENERATE = 0, 1, 2, 3, 4
 
 def _jit(fn: Any) -> Any:
     return numba.njit(cache=True, nogil=True)(fn) if AVAILABLE else fn
+
+
+def corner_move(half, w0, w1):  # type: ignore[no-untyped-def]
+    """Largest displacement of a template corner (offsets +-half) between two warps
+    (a00, a01, a10, a11, t0, t1): tuples or arrays."""
+    d0, d1, d2, d3 = w1[0] - w0[0], w1[1] - w0[1], w1[2] - w0[2], w1[3] - w0[3]
+    d4, d5 = w1[4] - w0[4], w1[5] - w0[5]
+    # The corners (-h, -h), (h, -h), (h, h), (-h, h) move by +-(sum) or +-(difference) + dt.
+    su, du = (d0 + d1) * half, (d0 - d1) * half
+    sv, dv = (d2 + d3) * half, (d2 - d3) * half
+    best = max(
+        (d4 - su) ** 2 + (d5 - sv) ** 2,
+        (d4 + du) ** 2 + (d5 + dv) ** 2,
+        (d4 + su) ** 2 + (d5 + sv) ** 2,
+        (d4 - du) ** 2 + (d5 - dv) ** 2,
+    )
+    return math.sqrt(best)
+
+
+def compose_inverse(w, dp):  # type: ignore[no-untyped-def]
+    """``W o dW^-1`` for ``dW(x) = (I + D) x + dt``, ``D = [[p0, p1], [p2, p3]]``, as a tuple
+    (all NaN when ``I + D`` is not invertible with a positive determinant)."""
+    p0, p1, p2, p3, p4, p5 = dp[0], dp[1], dp[2], dp[3], dp[4], dp[5]
+    det = (1.0 + p0) * (1.0 + p3) - p1 * p2
+    if not det > 0:
+        nan = math.nan
+        return (nan, nan, nan, nan, nan, nan)
+    i00, i01, i10, i11 = (1.0 + p3) / det, -p1 / det, -p2 / det, (1.0 + p0) / det
+    a00, a01, a10, a11, t0, t1 = w[0], w[1], w[2], w[3], w[4], w[5]
+    # D^-1 dt, then A D^-1 and t - A D^-1 dt.
+    s0, s1 = i00 * p4 + i01 * p5, i10 * p4 + i11 * p5
+    return (
+        a00 * i00 + a01 * i10,
+        a00 * i01 + a01 * i11,
+        a10 * i00 + a11 * i10,
+        a10 * i01 + a11 * i11,
+        t0 - (a00 * s0 + a01 * s1),
+        t1 - (a10 * s0 + a11 * s1),
+    )
+
+
+_corner_move = _jit(corner_move)
+_compose_inverse = _jit(compose_inverse)
+
+
+@_jit
+def _positions(grid, w, offsets, has_offsets, mx, my):  # type: ignore[no-untyped-def]
+    """The warped template grid ``A x + t (+ o(x))``, in float32 as the Python path has it."""
+    a00, a01, a10, a11 = np.float32(w[0]), np.float32(w[1]), np.float32(w[2]), np.float32(w[3])
+    t0, t1 = np.float32(w[4]), np.float32(w[5])
+    for i in range(grid.shape[1]):
+        gu, gv = grid[0, i], grid[1, i]
+        px = a00 * gu + a01 * gv + t0
+        py = a10 * gu + a11 * gv + t1
+        if has_offsets:
+            px += offsets[0, i]
+            py += offsets[1, i]
+        mx[i], my[i] = px, py
 
 
 @_jit
@@ -86,11 +144,11 @@ def level_loop(  # type: ignore[no-untyped-def]
 ):  # fmt: skip
     """One level's iterations from ``start`` (a00, a01, a10, a11, t0, t1).
 
-    Returns (status, warp (6,), iterations, move): status OK with the level's last warp and
+    Returns (status, warp (6-tuple), iterations, move): status OK with the level's last warp and
     the corner move from ``start``, or a failure code (the caller decides what it means).
     """
     n = grid.shape[1]
-    w = start.copy()
+    w = (start[0], start[1], start[2], start[3], start[4], start[5])
     mx = np.empty(n, dtype=np.float32)
     my = np.empty(n, dtype=np.float32)
     warped = np.empty(n, dtype=np.float32)
@@ -100,16 +158,7 @@ def level_loop(  # type: ignore[no-untyped-def]
     it = 0
     for _ in range(max_iterations):
         it += 1
-        a00, a01, a10, a11 = np.float32(w[0]), np.float32(w[1]), np.float32(w[2]), np.float32(w[3])
-        t0, t1 = np.float32(w[4]), np.float32(w[5])
-        for i in range(n):
-            gu, gv = grid[0, i], grid[1, i]
-            px = a00 * gu + a01 * gv + t0
-            py = a10 * gu + a11 * gv + t1
-            if has_offsets:
-                px += offsets[0, i]
-                py += offsets[1, i]
-            mx[i], my[i] = px, py
+        _positions(grid, w, offsets, has_offsets, mx, my)
         _sample(img, mask, has_mask, mx, my, warped, ok)
         cnt = 0
         for i in range(n):
@@ -142,26 +191,13 @@ def level_loop(  # type: ignore[no-untyped-def]
             return DIVERGED, w, it, move
         gain = min(max(gain, gain_lo), gain_hi)
         if affine:
-            p0, p1, p2, p3 = x[0] / gain, x[1] / gain, x[2] / gain, x[3] / gain
-            p4, p5 = x[4] / gain, x[5] / gain
+            dp = (x[0] / gain, x[1] / gain, x[2] / gain, x[3] / gain, x[4] / gain, x[5] / gain)
         else:
-            p0 = p1 = p2 = p3 = 0.0
-            p4, p5 = x[0] / gain, x[1] / gain
-        det = (1.0 + p0) * (1.0 + p3) - p1 * p2
-        new = np.empty(6)
-        if not det > 0:
-            new[:] = np.nan
-        else:
-            i00, i01, i10, i11 = (1.0 + p3) / det, -p1 / det, -p2 / det, (1.0 + p0) / det
-            s0, s1 = i00 * p4 + i01 * p5, i10 * p4 + i11 * p5
-            new[0] = w[0] * i00 + w[1] * i10
-            new[1] = w[0] * i01 + w[1] * i11
-            new[2] = w[2] * i00 + w[3] * i10
-            new[3] = w[2] * i01 + w[3] * i11
-            new[4] = w[4] - (w[0] * s0 + w[1] * s1)
-            new[5] = w[5] - (w[2] * s0 + w[3] * s1)
+            dp = (0.0, 0.0, 0.0, 0.0, x[0] / gain, x[1] / gain)
+        new = _compose_inverse(w, dp)
         dn = new[0] * new[3] - new[1] * new[2]
-        if not (math.isfinite(new.sum()) and det_lo < dn < det_hi):
+        total = new[0] + new[1] + new[2] + new[3] + new[4] + new[5]
+        if not (math.isfinite(total) and det_lo < dn < det_hi):
             return DEGENERATE, w, it, move
         step = _corner_move(half, w, new)
         w = new
@@ -172,21 +208,6 @@ def level_loop(  # type: ignore[no-untyped-def]
 
 
 @_jit
-def _corner_move(half, w0, w1):  # type: ignore[no-untyped-def]
-    d0, d1, d2, d3 = w1[0] - w0[0], w1[1] - w0[1], w1[2] - w0[2], w1[3] - w0[3]
-    d4, d5 = w1[4] - w0[4], w1[5] - w0[5]
-    su, du = (d0 + d1) * half, (d0 - d1) * half
-    sv, dv = (d2 + d3) * half, (d2 - d3) * half
-    best = max(
-        (d4 - su) ** 2 + (d5 - sv) ** 2,
-        (d4 + du) ** 2 + (d5 + dv) ** 2,
-        (d4 + su) ** 2 + (d5 + sv) ** 2,
-        (d4 - du) ** 2 + (d5 - dv) ** 2,
-    )
-    return math.sqrt(best)
-
-
-@_jit
 def evaluate(img, mask, has_mask, grid, values, valid, offsets, has_offsets, w):  # type: ignore[no-untyped-def]
     """(rms after gain and bias, zncc) of the warped patch against the template."""
     n = grid.shape[1]
@@ -194,15 +215,7 @@ def evaluate(img, mask, has_mask, grid, values, valid, offsets, has_offsets, w):
     my = np.empty(n, dtype=np.float32)
     warped = np.empty(n, dtype=np.float32)
     ok = np.empty(n, dtype=np.bool_)
-    a00, a01, a10, a11 = np.float32(w[0]), np.float32(w[1]), np.float32(w[2]), np.float32(w[3])
-    t0, t1 = np.float32(w[4]), np.float32(w[5])
-    for i in range(n):
-        px = a00 * grid[0, i] + a01 * grid[1, i] + t0
-        py = a10 * grid[0, i] + a11 * grid[1, i] + t1
-        if has_offsets:
-            px += offsets[0, i]
-            py += offsets[1, i]
-        mx[i], my[i] = px, py
+    _positions(grid, w, offsets, has_offsets, mx, my)
     _sample(img, mask, has_mask, mx, my, warped, ok)
     cnt, sw_, st_ = 0, 0.0, 0.0
     for i in range(n):

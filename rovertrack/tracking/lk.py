@@ -63,6 +63,8 @@ from numpy.typing import ArrayLike, NDArray
 from rovertrack.calib.base import FloatArray
 from rovertrack.errors import ShapeError
 from rovertrack.tracking import _lk_jit
+from rovertrack.tracking._lk_jit import compose_inverse as _compose_inverse
+from rovertrack.tracking._lk_jit import corner_move as _corner_move
 from rovertrack.tracking.lk_template import (
     _MIN_RCOND,
     _MIN_VALID_FRACTION,
@@ -203,22 +205,6 @@ _NO_PAD = (0.0, 0.0, 0.0, 0.0)
 _COMPILED = _lk_jit.AVAILABLE and not os.environ.get("ROVERTRACK_LK_PYTHON")
 
 
-def _corner_move(half: int, w0: _Warp, w1: _Warp) -> float:
-    """Largest displacement of a template corner (offsets +-half) between two warps."""
-    d0, d1, d2, d3 = w1[0] - w0[0], w1[1] - w0[1], w1[2] - w0[2], w1[3] - w0[3]
-    d4, d5 = w1[4] - w0[4], w1[5] - w0[5]
-    # The corners (-h, -h), (h, -h), (h, h), (-h, h) move by +-(sum) or +-(difference) + dt.
-    su, du_ = (d0 + d1) * half, (d0 - d1) * half
-    sv, dv_ = (d2 + d3) * half, (d2 - d3) * half
-    best = max(
-        (d4 - su) ** 2 + (d5 - sv) ** 2,
-        (d4 + du_) ** 2 + (d5 + dv_) ** 2,
-        (d4 + su) ** 2 + (d5 + sv) ** 2,
-        (d4 - du_) ** 2 + (d5 - dv_) ** 2,
-    )
-    return math.sqrt(best)
-
-
 def _all_inside(
     lv: _Level,
     shape: tuple[int, ...],
@@ -299,26 +285,6 @@ def _solve(
     if affine:
         return "", (x[0] / gain, x[1] / gain, x[2] / gain, x[3] / gain, x[4] / gain, x[5] / gain)
     return "", (0.0, 0.0, 0.0, 0.0, x[0] / gain, x[1] / gain)
-
-
-def _compose_inverse(w: _Warp, dp: _Warp) -> _Warp:
-    """``W o dW^-1`` for ``dW(x) = (I + D) x + dt``, ``D = [[p0, p1], [p2, p3]]``."""
-    p0, p1, p2, p3, p4, p5 = dp
-    det = (1.0 + p0) * (1.0 + p3) - p1 * p2
-    if not det > 0:
-        return (math.nan,) * 6
-    i00, i01, i10, i11 = (1.0 + p3) / det, -p1 / det, -p2 / det, (1.0 + p0) / det
-    a00, a01, a10, a11, t0, t1 = w
-    # D^-1 dt, then A D^-1 and t - A D^-1 dt.
-    s0, s1 = i00 * p4 + i01 * p5, i10 * p4 + i11 * p5
-    return (
-        a00 * i00 + a01 * i10,
-        a00 * i01 + a01 * i11,
-        a10 * i00 + a11 * i10,
-        a10 * i01 + a11 * i11,
-        t0 - (a00 * s0 + a01 * s1),
-        t1 - (a10 * s0 + a11 * s1),
-    )
 
 
 def _evaluate(
@@ -412,6 +378,21 @@ def _level_compiled(
         _DET_RANGE[0], _DET_RANGE[1], _MIN_RCOND,
     )  # fmt: skip
     return _CODES[int(code)], tuple(float(v) for v in w), int(it), float(move)  # type: ignore[return-value]
+
+
+def _evaluate_compiled(
+    lv: _Level,
+    img: NDArray[np.float32],
+    mask: NDArray[np.bool_] | None,
+    w: _Warp,
+    offsets: _Offsets | None = None,
+) -> tuple[float, float]:
+    """:func:`_evaluate` compiled."""
+    rms, zncc = _lk_jit.evaluate(
+        np.ascontiguousarray(img), *_mask_args(mask), lv.grid, lv.values, lv.valid,
+        *_offset_args(offsets), np.array(w),
+    )  # fmt: skip
+    return float(rms), float(zncc)
 
 
 def track_affine(
@@ -524,16 +505,10 @@ def track_affine(
         start: _Warp = (a00, a01, a10, a11, float(tk[0]), float(tk[1]))
         eps = eps_px if k == 0 else coarse_eps_px
         offsets_k = off0 if k == 0 else None
-        if _COMPILED:
-            status, w, n_it, move = _level_compiled(
-                lv, imgs[k], ms[k], start, affine, offsets_k, int(max_iterations), eps,
-                step_limit_px,
-            )  # fmt: skip
-        else:
-            status, w, n_it, move = _level(
-                lv, imgs[k], ms[k], start, affine, offsets_k, int(max_iterations), eps,
-                step_limit_px,
-            )  # fmt: skip
+        run_level = _level_compiled if _COMPILED else _level
+        status, w, n_it, move = run_level(
+            lv, imgs[k], ms[k], start, affine, offsets_k, int(max_iterations), eps, step_limit_px
+        )
         iterations += n_it
         if status == "degenerate":
             return failure("diverged", f"level {k}: the warp degenerated", iterations)
@@ -549,13 +524,7 @@ def track_affine(
         t_level0 = from_level(np.array(w[4:]), k)
     final: _Warp = (a00, a01, a10, a11, float(t_level0[0]), float(t_level0[1]))
     warp = np.array([[a00, a01, final[4]], [a10, a11, final[5]]])
-    if _COMPILED:
-        rms, zncc = _lk_jit.evaluate(
-            imgs[0], *_mask_args(ms[0]), lv0.grid, lv0.values, lv0.valid,
-            *_offset_args(off0), np.array(final),
-        )  # fmt: skip
-    else:
-        rms, zncc = _evaluate(lv0, imgs[0], ms[0], final, off0)
+    rms, zncc = (_evaluate_compiled if _COMPILED else _evaluate)(lv0, imgs[0], ms[0], final, off0)
     if limited:
         reason = "; ".join(limited) + ", kept the previous warp"
         return LKResult("step_limit", reason, warp, iterations, rms, zncc, tuple(limited_levels))

@@ -240,7 +240,7 @@ class _State:
     ncc_warp: FloatArray | None = None
     # The refined ZNCC of the first tracked image since the templates were cut (NaN before).
     zncc_ref: float = math.nan
-    # The last stage's small template (it may outlive a re-anchor of the large ones).
+    # The fine stage's small template and its relief (cut with every anchor).
     fine: FineTemplate | None = None
 
     def moved(self, A: FloatArray, *, lost: bool, zncc_ref: float | None = None) -> _State:
