@@ -42,7 +42,7 @@ typecheck:
 pytest:
 	$(BIN)/pytest -q
 
-BENCHES = camera_models pointing prediction designation render simulate lk tracking
+BENCHES = camera_models pointing prediction designation render simulate lk tracking relief
 
 # Every benchmark, one after the other (each wants the machine to itself); tables go to
 # docs/benchmarks.md. A single one: make bench BENCHES=tracking
