@@ -84,7 +84,7 @@ head-on from 1.2 m, is 3.9 px (rovertrack.evaluation.metrics.surface_offset). Th
 target's own relief (bench/bench_relief.py, with the simulator's range maps in place of the
 stereo relief). The fine template follows the smooth (quadratic) surface under it, and the
 target point is a few millimetres off that surface along the line of sight, which turns by
-64-73 deg from the designation to the last mast image. With the centre's own range (and a 19x19
+64-74 deg from the designation to the last mast image. With the centre's own range (and a 19x19
 fine template) the last image is under 1 px on 10 of 11 traverses, but that relief (0.005-0.03
 px of disparity beyond 4 m) is far below what the stereo pair resolves there (0.1-0.2 px per
 pixel). A new fine template is cut (and its relief measured) with every re-anchor.
