@@ -33,9 +33,10 @@ robustly, with its context), :func:`refine` matches one small template
   fails leaves the forward answer.
 
 With the relief the tracker also predicts the large templates' warp from the patch's linear
-map (:func:`predicted_linear`) when it agrees with the plane-facing prediction within
-``_MAX_DEVIATION`` (the foreshortening a steeper view gives a tilted surface, which the
-plane-facing prediction misses and the step limit then refuses at the last stops).
+map (:func:`predicted_linear`): first when it agrees closely with the plane-facing prediction,
+else as the second guess, tried when the first fails, within ``_MAX_DEVIATION`` of it (the
+foreshortening a steeper view gives a tilted surface, which the plane-facing prediction
+misses and the step limit then refuses at the last stops).
 """
 
 from __future__ import annotations
@@ -70,9 +71,12 @@ __all__ = [
 # Relative differences (Frobenius) between the patch's linear map and the plane-facing
 # prediction (the simulated 1024x1024 approaches: median 0.013, 99th percentile 0.08; the
 # 256x256 images of the tests, whose template covers 4x more of the rock: 0.04-0.18): below
-# the first the patch's is tried first, below the second it is the second guess.
+# the first the patch's is tried first, below the second it is the second guess. The second
+# guess is tried only when the first fails (NCC or Lucas-Kanade), so its bound only keeps out
+# maps no surface gives: a face seen 77 deg from its normal at a handoff stop differed by 0.37
+# from the plane-facing map (0.25 refused it, and the image was lost).
 _AGREE = 0.1
-_MAX_DEVIATION = 0.25
+_MAX_DEVIATION = 1.0
 # Convergence of the refinement, pixels.
 _EPS_PX = 0.01
 

@@ -79,7 +79,9 @@ def test_fine_template_follows_the_geometry():
     np.testing.assert_allclose(J, 1.25 * np.eye(2), atol=1e-9)
     np.testing.assert_allclose(offsets, 0.0, atol=1e-9)
     assert predicted_linear(fine, got, 1.2 * np.eye(2)) is not None
-    assert predicted_linear(fine, got, 2.0 * np.eye(2)) is None  # disagrees too much
+    # A second guess however far it is from the plane-facing one, within 100 %.
+    assert predicted_linear(fine, got, 2.0 * np.eye(2)) is not None
+    assert predicted_linear(fine, got, 0.5 * np.eye(2)) is None  # disagrees too much
     assert agrees(J, 1.2 * np.eye(2)) and not agrees(J, 1.5 * np.eye(2))
     # Without geometry: a template without relief, and no motion to predict.
     bare = cut(T, c, None)
