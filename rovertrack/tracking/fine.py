@@ -65,6 +65,7 @@ __all__ = [
     "cut",
     "motion",
     "predicted_linear",
+    "recut",
     "refine",
 ]
 
@@ -179,6 +180,16 @@ def cut(
     if P.shape != (len(fine.grid) + 1, 3) or not np.all(np.isfinite(P[-1])):
         return fine
     return FineTemplate(template, P, **source)
+
+
+def recut(fine: FineTemplate | None, anchor: Anchor) -> FineTemplate | None:
+    """``fine`` with its template and anchor image cut again from ``anchor`` (the same pixel
+    and grid: :func:`~rovertrack.tracking.templates.consistent`), its relief kept."""
+    if fine is None or anchor.small is None:
+        return fine
+    return FineTemplate(
+        anchor.small, fine.points, anchor_image=anchor.image0, anchor_mask=anchor.mask0
+    )
 
 
 def motion(

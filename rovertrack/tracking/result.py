@@ -132,7 +132,9 @@ class TrackResult:
         Its distance to the previous 3D target, metres (NaN if not checked).
     timings_ms : mapping of str to float
         Milliseconds per stage: ``"predict"``, ``"pyramid"``, ``"ncc"``, ``"lk"``,
-        ``"check_3d"``, ``"total"`` (stages that did not run are absent).
+        ``"relief"``, ``"stereo_inputs"``, ``"check_3d"``, ``"total"`` (stages that did not
+        run are absent); ``"consistent"``, the re-normalisation of both images over the pixels
+        valid in both, is part of ``"lk"`` (and not written to CSV).
     """
 
     frame: int

@@ -9,7 +9,9 @@ origin is a multiple of ``2**(levels - 1)`` so its pyramid grid is the whole ima
 pyramid of the locally normalised crop (:func:`~rovertrack.tracking.photometric.local_normalize`):
 the albedo's texture, not the shading that a moving sun shifts across the rock (on the
 benchmark's moving-sun traverse the raw NCC peak walked 6-60 px off the target within a few
-stops; :attr:`Crop.raw` keeps the raw level-0 intensities).
+stops; :attr:`Crop.raw` keeps the raw level-0 intensities). Where a pixel near the target is
+invalid in one image only, :func:`consistent` normalises the anchor's crop and the new one
+again over the pixels valid in both.
 """
 
 from __future__ import annotations
@@ -27,7 +29,15 @@ from rovertrack.tracking.params import TrackerParams
 if TYPE_CHECKING:
     from rovertrack.tracking.lk import AffineTemplate
 
-__all__ = ["Anchor", "Crop", "cut_anchor", "cut_crop", "ncc_template", "pyramid_levels"]
+__all__ = [
+    "Anchor",
+    "Crop",
+    "consistent",
+    "cut_anchor",
+    "cut_crop",
+    "ncc_template",
+    "pyramid_levels",
+]
 
 
 def pyramid_levels(params: TrackerParams) -> int:
@@ -50,6 +60,8 @@ class Anchor:
     # and its validity; pixel p of the image is p - origin there.
     image0: NDArray[np.float32] | None = None
     mask0: NDArray[np.bool_] | None = None
+    # The crop itself (raw intensities, validity): what :func:`consistent` re-normalises.
+    crop: Crop | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,6 +72,7 @@ class Crop:
     raw: NDArray[np.float32]  # the level-0 crop's raw intensities
     masks: list[NDArray[np.bool_]]
     lk_images: list[NDArray[np.float32]]  # what NCC and LK match (locally normalised)
+    scale: float = 1.0  # the normalisation's Gaussian is normalize_sigma_px times this
 
 
 def cut_crop(
@@ -79,7 +92,7 @@ def cut_crop(
     target's size here relative to the anchor's; the local normalisation's Gaussian grows
     with it, so that both images are normalised over the same part of the scene.
     """
-    from rovertrack.tracking.pyramid import build_pyramid, valid_mask
+    from rovertrack.tracking.pyramid import valid_mask
 
     n = pyramid_levels(params)
     step = 2 ** (n - 1)
@@ -95,6 +108,21 @@ def cut_crop(
     valid = valid_mask(part, saturated=params.saturation)
     if mask is not None:
         valid &= mask[r0:r1, c0:c1]
+    origin = np.array([c0, r0], dtype=np.float64)
+    return _matched(part, valid, origin, params, float(scale))
+
+
+def _matched(
+    part: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    origin: FloatArray,
+    params: TrackerParams,
+    scale: float,
+) -> Crop:
+    """The crop of raw intensities ``part``, normalised over its ``valid`` pixels, and its
+    pyramid."""
+    from rovertrack.tracking.pyramid import build_pyramid
+
     matched = part
     every = bool(valid.all())
     if params.normalize_sigma_px > 0:
@@ -102,13 +130,12 @@ def cut_crop(
 
         matched = local_normalize(
             part,
-            sigma_px=params.normalize_sigma_px * float(scale),
+            sigma_px=params.normalize_sigma_px * scale,
             valid=None if every else valid,
             floor=params.normalize_floor,
         )
-    pyr, masks = build_pyramid(matched, n, mask=None if every else valid)
-    origin = np.array([c0, r0], dtype=np.float64)
-    return Crop(origin, part, list(masks), list(pyr))
+    pyr, masks = build_pyramid(matched, pyramid_levels(params), mask=None if every else valid)
+    return Crop(origin, part, list(masks), list(pyr), scale)
 
 
 def cut_anchor(
@@ -118,15 +145,34 @@ def cut_anchor(
     params: TrackerParams,
 ) -> Anchor:
     """Cut the templates of a new anchor at ``pixel`` of ``img``."""
-    from rovertrack.tracking.lk import make_template
-
     p = params
-    L, k = p.ncc_level, p.lk_levels
+    k = p.lk_levels
     big = max(p.lk_template_half_px)
     reach = max(p.ncc_template_half_px * p.reanchor_scale**2, (big + 3) * 2 ** (k - 1))
     reach += 4 * 2 ** (pyramid_levels(params) - 1) + 4
     crop = cut_crop(img, mask, pixel, (reach, reach), params)
     assert crop is not None  # the pixel is on the image
+    L = p.ncc_level
+    return _anchor(
+        crop,
+        pixel,
+        params,
+        np.ascontiguousarray(crop.lk_images[L], dtype=np.float32),
+        np.asarray(crop.masks[L], dtype=np.float32),
+    )
+
+
+def _anchor(
+    crop: Crop,
+    pixel: FloatArray,
+    params: TrackerParams,
+    ncc_image: NDArray[np.float32],
+    ncc_valid: NDArray[np.float32],
+) -> Anchor:
+    """The Lucas-Kanade templates of every size cut from ``crop`` at ``pixel`` (level 0)."""
+    from rovertrack.tracking.lk import make_template
+
+    p, k = params, params.lk_levels
     local = pixel - crop.origin
     sizes = sorted(p.lk_template_half_px)
     lk = tuple(
@@ -142,13 +188,14 @@ def cut_anchor(
     return Anchor(
         pixel=pixel.copy(),
         origin=crop.origin,
-        ncc_image=np.ascontiguousarray(crop.lk_images[L], dtype=np.float32),
-        ncc_valid=np.asarray(crop.masks[L], dtype=np.float32),
+        ncc_image=ncc_image,
+        ncc_valid=ncc_valid,
         lk=lk,
         lk_fine=fine,
         small=small,
         image0=crop.lk_images[0],
         mask0=crop.masks[0],
+        crop=crop,
     )
 
 
@@ -177,3 +224,74 @@ def ncc_template(
         borderValue=0.0,
     )
     return np.asarray(tpl, dtype=np.float32), np.asarray(valid >= 1.0 - 1e-4)
+
+
+def _carried(
+    invalid: NDArray[np.bool_], M: FloatArray, shape: tuple[int, int]
+) -> NDArray[np.bool_]:
+    """Where the ``invalid`` pixels of one crop land in another, of ``shape``: ``M`` (2x3)
+    maps a pixel of this one to the other's, whose nearest pixel says (so that the edges of
+    the two sets agree to half a pixel; a bilinear "any invalid pixel touches it" widened one
+    side by a pixel and left a sliver normalised differently: 0.07 px instead of 0.03)."""
+    import cv2
+
+    flags = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
+    got = cv2.warpAffine(
+        invalid.astype(np.float32),
+        M,
+        (shape[1], shape[0]),
+        flags=flags,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0.0,
+    )
+    return np.asarray(got > 1e-3)
+
+
+def consistent(
+    anchor: Anchor, crop: Crop, A: FloatArray, pixel: FloatArray, params: TrackerParams
+) -> tuple[Anchor, Crop] | None:
+    """The anchor's templates and the new crop normalised over the same part of the scene.
+
+    The local normalisation leaves invalid pixels (saturated, masked) out of its sums, so a
+    pixel next to a block that is invalid in one image only is normalised from other pixels
+    in each image, and the two no longer match (half a template saturated in the new image
+    moved Lucas-Kanade 0.04-0.11 px; 0.001-0.025 px on the raw intensities). With the new
+    image's invalid pixels carried into the anchor's crop and the anchor's into the new crop
+    (through the warp ``x = A (y - anchor.pixel) + pixel``, ``pixel`` the target's in the
+    crop: the coarse search's answer), both are normalised again over the pixels valid in
+    both, and the templates are cut again from the anchor's.
+
+    None when nothing needs it: no normalisation, or every pixel valid in both within the
+    templates' reach (the largest template, and the normalisation's Gaussian around it).
+    """
+    p = params
+    if p.normalize_sigma_px <= 0 or anchor.crop is None:
+        return None
+    a_crop = anchor.crop
+    a_valid, n_valid = a_crop.masks[0], crop.masks[0]
+    A = np.asarray(A, dtype=np.float64)
+    grow = float(np.linalg.svd(A, compute_uv=False)[0])
+    big = max(p.lk_template_half_px)
+
+    def whole(valid: NDArray[np.bool_], c: FloatArray, r: float) -> bool:
+        h, w = valid.shape
+        u0, v0 = max(math.floor(c[0] - r), 0), max(math.floor(c[1] - r), 0)
+        u1, v1 = min(math.ceil(c[0] + r) + 1, w), min(math.ceil(c[1] + r) + 1, h)
+        return bool(valid[v0:v1, u0:u1].all())
+
+    ca = anchor.pixel - a_crop.origin
+    cn = np.asarray(pixel, dtype=np.float64)
+    reach_a = big + 3.0 * p.normalize_sigma_px * a_crop.scale + 2.0
+    reach_n = big * grow + 3.0 * p.normalize_sigma_px * crop.scale + 2.0
+    if whole(a_valid, ca, reach_a) and whole(n_valid, cn, reach_n):
+        return None
+    # Anchor crop pixel y <-> new crop pixel x = A (y - ca) + cn.
+    to_new = np.hstack([A, (cn - A @ ca)[:, None]])
+    Ainv = np.linalg.inv(A)
+    to_anchor = np.hstack([Ainv, (ca - Ainv @ cn)[:, None]])
+    a_both = a_valid & ~_carried(~n_valid, to_new, a_valid.shape)
+    n_both = n_valid & ~_carried(~a_valid, to_anchor, n_valid.shape)
+    a_new = _matched(a_crop.raw, a_both, a_crop.origin, p, a_crop.scale)
+    n_new = _matched(crop.raw, n_both, crop.origin, p, crop.scale)
+    again = _anchor(a_new, anchor.pixel, p, anchor.ncc_image, anchor.ncc_valid)
+    return again, n_new

@@ -7,7 +7,13 @@ import numpy as np
 
 from rovertrack.tracking.params import TrackerParams
 from rovertrack.tracking.photometric import local_normalize
-from rovertrack.tracking.templates import cut_anchor, cut_crop, ncc_template, pyramid_levels
+from rovertrack.tracking.templates import (
+    consistent,
+    cut_anchor,
+    cut_crop,
+    ncc_template,
+    pyramid_levels,
+)
 
 
 def image(seed: int = 0, size: int = 200) -> np.ndarray:
@@ -66,3 +72,44 @@ def test_ncc_template_of_identity_is_the_anchor_image_around_the_pixel() -> None
     c = ((np.array([100.0, 96.0]) - anchor.origin) / 2**p.ncc_level).round().astype(int)
     expected = anchor.ncc_image[c[1] - h : c[1] + h + 1, c[0] - h : c[0] + h + 1]
     assert np.allclose(tpl, expected, atol=1e-5)
+
+
+def test_consistent_normalises_both_images_over_the_pixels_valid_in_both() -> None:
+    """A block saturated in the new image only: both crops are normalised again without it,
+    and then agree pixel for pixel where they show the same scene (an integer shift)."""
+    p = TrackerParams()
+    img = np.asarray(0.1 + 0.8 * image(4, size=320), dtype=np.float32)
+    d = np.array([8, -12])  # a multiple of the pyramid's step: the crops' grids line up
+    new = np.roll(img, (int(d[1]), int(d[0])), axis=(0, 1))
+    P = np.array([160.0, 160.0])
+    anchor = cut_anchor(img, None, P, p)
+    clean = cut_crop(new, None, P + d, (90.0, 90.0), p)
+    assert clean is not None
+    local = P + d - clean.origin
+    assert consistent(anchor, clean, np.eye(2), local, p) is None  # nothing to do
+    u, v = (int(x) for x in P + d)
+    new[v - 20 : v + 20, u - 30 : u - 3] = 1.0  # saturated, in the new image only
+    crop = cut_crop(new, None, P + d, (90.0, 90.0), p)
+    assert crop is not None
+    got = consistent(anchor, crop, np.eye(2), local, p)
+    assert got is not None
+    again, both = got
+    # The same scene pixels, within 15 px of the target (away from the crops' borders).
+    ys, xs = np.mgrid[-15:16, -15:16]
+    ay, ax = (ys + P[1] - anchor.origin[1]).astype(int), (xs + P[0] - anchor.origin[0]).astype(int)
+    ny, nx = (
+        (ys + P[1] + d[1] - crop.origin[1]).astype(int),
+        (xs + P[0] + d[0] - crop.origin[0]).astype(int),
+    )
+    assert again.mask0 is not None and again.image0 is not None
+    valid = again.mask0[ay, ax] & both.masks[0][ny, nx]
+    assert np.array_equal(again.mask0[ay, ax], both.masks[0][ny, nx])  # the same pixels left out
+    assert 0.3 < valid.mean() < 0.9
+    diff = np.abs(again.image0[ay, ax] - both.lk_images[0][ny, nx])[valid]
+    assert float(diff.max()) < 1e-3
+    # Normalised each over its own valid pixels they differ next to the block.
+    assert anchor.image0 is not None
+    before = np.abs(anchor.image0[ay, ax] - crop.lk_images[0][ny, nx])[valid]
+    assert float(before.max()) > 0.05
+    # The templates are cut again from the re-normalised anchor, at the same pixel.
+    assert len(again.lk) == len(anchor.lk) and np.array_equal(again.pixel, anchor.pixel)

@@ -121,8 +121,10 @@ def test_expected_scale_is_needed_for_large_scale_steps(base: NDArray[np.float32
 def test_half_saturated_template_is_still_tracked() -> None:
     """Half of the largest template clipped: the saturated pixels are left out, not matched.
 
-    On 8 random textures: all tracked, median error under 0.1 px, none over 0.2 px (what is
-    left of the templates, half their pixels, matches less precisely than the whole).
+    On 8 random textures: all tracked, none over 0.05 px (0.001-0.032 px; on the raw
+    intensities 0.001-0.025 px). The anchor image is normalised again without the pixels
+    saturated in the new one (templates.consistent): normalised each over its own valid
+    pixels, the two differ next to the block and the errors were 0.01-0.11 px.
     """
     errors = []
     for seed in range(7, 15):
@@ -139,7 +141,7 @@ def test_half_saturated_template_is_still_tracked() -> None:
         r = t.update(img, prediction(1), frame=1, camera="cam")
         assert r.status == "tracked", (seed, r.reason)
         errors.append(float(np.hypot(*(r.pixel - TARGETS[1]))))
-    assert float(np.median(errors)) < 0.1 and max(errors) < 0.2, errors
+    assert max(errors) < 0.05, errors
 
 
 def test_masked_pixels_are_ignored(tracker: Tracker, base: NDArray[np.float32]) -> None:
@@ -151,12 +153,13 @@ def test_masked_pixels_are_ignored(tracker: Tracker, base: NDArray[np.float32]) 
     garbage = rng.random((h - 2, 2 * h + 1), dtype=np.float32)
     img[v + 3 : v + h + 1, u - h : u + h + 1] = garbage  # the lower half of the templates ...
     mask[v + 3 : v + h + 1, u - h : u + h + 1] = False  # ... is garbage the caller marks invalid
-    # Raw intensities: the local normalisation would take the mask's edge into its sums.
-    raw = Tracker(TrackerParams(normalize_sigma_px=0.0))
-    raw.start(base, P0)
-    r = raw.update(img, prediction(1), frame=1, camera="cam", mask=mask)
-    assert r.status == "tracked", r.reason
-    assert float(np.hypot(*(r.pixel - TARGETS[1]))) < 0.1
+    # Raw intensities, and locally normalised (both images over the pixels valid in both).
+    for params in (TrackerParams(normalize_sigma_px=0.0), TrackerParams()):
+        t = Tracker(params)
+        t.start(base, P0)
+        r = t.update(img, prediction(1), frame=1, camera="cam", mask=mask)
+        assert r.status == "tracked", r.reason
+        assert float(np.hypot(*(r.pixel - TARGETS[1]))) < 0.05, params.normalize_sigma_px
 
 
 # --------------------------------------------------------------------------- failures
