@@ -186,3 +186,54 @@ def test_without_a_backward_match_the_answer_is_the_forward_one() -> None:
     far[:, 2] = [3.0, 3.0]  # the patch there is not the anchor's: the backward match fails
     with_anchor = FineTemplate(bare.template, anchor_image=a)
     assert _backward(with_anchor, b, None, far, None, TrackerParams()) is None
+
+
+class _Squashed(_Plane):
+    """The plane seen with its v axis squashed (a face turned away from the camera)."""
+
+    def __init__(self, h: float, su: float, sv: float):
+        super().__init__(h)
+        self.s = np.array([su, sv])
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        P = np.asarray(points, dtype=np.float64)
+        return self.c + self.s * self.f * P[:, :2] / (self.h - P[:, 2:3])
+
+
+def test_the_patch_linear_map_is_tried_when_the_plane_facing_one_fails(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The prediction says the target grows 1.1x; the patch's relief says its v axis shrinks
+    to 0.5x (39 % from the prediction): the coarse search through the prediction fails, the
+    second guess through the patch's own map tracks it."""
+    import cv2
+
+    from rovertrack.pointing import Prediction
+    from rovertrack.tracking import fine
+    from rovertrack.tracking.params import TrackerParams
+    from rovertrack.tracking.tracker import Tracker
+
+    rng = np.random.default_rng(5)
+    img = cv2.GaussianBlur(rng.random((200, 200)).astype(np.float32), (0, 0), 1.5)
+    img = np.clip(0.5 + 3.0 * (img - img.mean()), 0.05, 0.95).astype(np.float32)
+    c = np.array([100.0, 100.0])
+    A = np.diag([1.1, 0.5])
+    M = np.hstack([A, (c - A @ c)[:, None]])
+    new = cv2.warpAffine(img, M, (200, 200), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+    pred = Prediction("ok", "", c + np.array([2.0, -1.5]), np.diag([9.0, 9.0]), "cam")
+    params = TrackerParams(lk_template_half_px=(8, 12), min_search_half_px=12.0)
+
+    def run() -> tuple[str, float]:
+        t = Tracker(params)
+        t.start(img, c, geometry=_Plane(2.0))
+        r = t.update(
+            new, pred, frame=1, camera="cam", expected_scale=1.1,
+            expected_warp=1.1 * np.eye(2), geometry=_Squashed(2.0, 1.1, 0.5),
+        )  # fmt: skip
+        return r.status, float(np.hypot(*(r.pixel - c)))
+
+    status, err = run()
+    assert status == "tracked" and err < 0.1, (status, err)
+    monkeypatch.setattr(fine, "_MAX_DEVIATION", 0.25)  # the bound before: no second guess
+    status, _ = run()
+    assert status != "tracked"
