@@ -19,6 +19,11 @@ pose undone, its estimated pose applied), so only the relief differs. Everything
 prediction, the 3D check, the re-anchor rules) is the shipped tracker's. Each form is run with
 the fine template's default half size (6 px) and a larger one (9 px).
 
+Two more tables: the shipped tracker's last mast image with each link's parallax of its
+anchor's own relief undone (a first-order model, not built: :func:`_corrected_final`), that
+relief known exactly or measured at the end as a tracker could (:func:`_corrected_at_end`);
+and the relief the quadratic misses beyond 4 m, true and as the stereo pair measures it.
+
 Usage::
 
     .venv/bin/python bench/bench_relief.py [--jobs 2] [--output docs/benchmarks.md]
@@ -57,6 +62,8 @@ HALF_SIZES = (6, 9)
 # the outlier bound depends on it) and that bound, px, as the stereo relief's.
 _FB_PX_M = 247.0
 _OUTLIER_PX = 1.0
+# At the end, points this far (range) from an anchor's quadratic are another surface.
+_OTHER_SURFACE_M = 0.05
 
 
 def _range_points(view: Any, pixels: Any, source: str) -> Any:
@@ -132,7 +139,9 @@ def _job(args: tuple[str, str, int]) -> dict[str, Any]:
     with open_traverse(_traverses.ensure(name)) as tr:
         results = [r for r in track_traverse(tr, params=params) if r.reason != "designated"]
         rows = image_errors(tr, results)
-        corrected = _corrected_final(tr, results, half) if source == "stereo" else math.nan
+        stereo = source == "stereo"
+        corrected = _corrected_final(tr, results, half) if stereo else math.nan
+        at_end = _corrected_at_end(tr, results, half) if stereo else []
     s = summarize(rows)
     return {
         "name": name,
@@ -141,6 +150,7 @@ def _job(args: tuple[str, str, int]) -> dict[str, Any]:
         "rows": rows,
         "final": s,
         "corrected": corrected,
+        "at_end": at_end,
     }
 
 
@@ -177,6 +187,121 @@ def _centre_relief(tr: Any, cap: Any, pixel: Any, half: int) -> Any:
     return float(r[-1] - _FB_PX_M / coef[0]), d[-1], P[-1], normal
 
 
+def _anchors(tr: Any, results: list[Any]) -> tuple[list[tuple[int, Any]], Any] | None:
+    """The anchors of the mast stream ((frame, pixel): the designation and each re-anchor
+    before the last mast image of the approach) and that image's result; None when it is
+    not tracked."""
+    des = tr.designation
+    mast = [r for r in results if r.camera == des.camera]
+    approach = [r for r in mast if tr.capture(r.frame, r.camera).stage in ("approach", "handoff")]
+    if not approach or approach[-1].status != "tracked":
+        return None
+    last = approach[-1]
+    anchors = [(des.frame, np.asarray(des.pixel, dtype=np.float64))]
+    anchors += [
+        (r.frame, np.asarray(r.pixel))
+        for r in mast
+        if r.frame < last.frame and r.status == "tracked" and "reanchored" in r.reason.split("+")
+    ]
+    return anchors, last
+
+
+def _link_offset(delta: float, ua: Any, ub: Any, n: Any) -> Any:
+    """The surface offset a link leaves (see :func:`_corrected_final`); 0 near grazing."""
+    if min(abs(float(n @ ua)), abs(float(n @ ub))) < 0.3:
+        return np.zeros(3)
+    return delta * (ub * float(n @ ua) / float(n @ ub) - ua)
+
+
+def _centre_of(model: Any) -> Any:
+    return np.asarray(model.unproject([(model.width - 1) / 2, (model.height - 1) / 2])[0])
+
+
+def _corrected_at_end(
+    tr: Any, results: list[Any], half: int, sigma_px: float = 0.15, draws: int = 5
+) -> list[float]:
+    """As :func:`_corrected_final`, but each anchor's relief measured at the end, as a
+    tracker could: from the last mast image's points within 60 px of its answer (the range
+    map with the stereo pair's per-pixel scatter added, ``sigma_px`` of disparity, in the
+    estimated world frame), seen from each anchor's estimated camera: the points within its
+    template's footprint (+-``half`` of its pixels around the ray to the answer's point), a
+    quadratic in disparity fitted to them, the centre's range (the points within half a
+    pixel) less the quadratic's. One error per draw of the scatter."""
+    got = _anchors(tr, results)
+    if got is None:
+        return [math.nan] * draws
+    anchors, last = got
+    return [_at_end_once(tr, anchors, last, half, sigma_px, seed) for seed in range(draws)]
+
+
+def _at_end_once(
+    tr: Any, anchors: list[tuple[int, Any]], last: Any, half: int, sigma_px: float, seed: int
+) -> float:
+    """One draw of :func:`_corrected_at_end`."""
+    import cv2
+
+    from rovertrack.geometry import apply, invert
+
+    des = tr.designation
+    cap = tr.capture(last.frame, des.camera)
+    model = tr.camera_model(cap, "world")
+    p = np.asarray(last.pixel, dtype=np.float64)
+    offs = np.arange(-60.0, 61.0)
+    du, dv = np.meshgrid(offs, offs)
+    px = p + np.stack([du.ravel(), dv.ravel()], -1)
+    r = cv2.remap(
+        tr.depth(cap).astype(np.float32), px[:, 0].astype(np.float32)[None],
+        px[:, 1].astype(np.float32)[None], cv2.INTER_LINEAR, borderValue=float("nan"),
+    ).ravel()  # fmt: skip
+    keep = np.isfinite(r)
+    px, r = px[keep], r[keep]
+    rng = np.random.default_rng(seed)
+    r = r + rng.normal(0.0, 1.0, len(r)) * r**2 * sigma_px / _FB_PX_M
+    true_model = tr.camera_model(cap, "world", which="true")
+    o, d = true_model.unproject(px)
+    d = np.asarray(d) / np.linalg.norm(d, axis=1, keepdims=True)
+    T = cap.T_world_from_rover_est @ invert(cap.T_world_from_rover_true)
+    P = np.asarray(apply(T, np.asarray(o) + r[:, None] * d))
+    X = P[np.hypot(*(px - p).T) <= 1.0].mean(axis=0)
+    ends = [f for f, _ in anchors[1:]] + [last.frame]
+    offset = np.zeros(3)
+    for (fa, _), fb in zip(anchors, ends, strict=True):
+        ma = tr.camera_model(tr.capture(fa, des.camera), "world")
+        Ca = _centre_of(ma)
+        u = (X - Ca) / np.linalg.norm(X - Ca)
+        e1 = np.cross(u, [0.0, 0.0, 1.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(u, e1)
+        w = P - Ca
+        depth = w @ u
+        # Pixels per radian along the ray (the anchor's focal length there).
+        ends_px = np.asarray(ma.project(np.stack([Ca + u, Ca + u + 1e-3 * e1])))
+        focal = float(np.linalg.norm(ends_px[1] - ends_px[0])) / 1e-3
+        a, b = focal * (w @ e1) / depth, focal * (w @ e2) / depth
+        foot = (np.abs(a) <= half) & (np.abs(b) <= half)
+        if int(foot.sum()) < 30:
+            continue
+        q = np.stack([a[foot], b[foot]], -1) / 8.0
+        Q = np.column_stack([np.ones(len(q)), q, q**2, q[:, 0] * q[:, 1]])
+        disparity = _FB_PX_M / depth[foot]
+        near = np.ones(len(q), dtype=bool)
+        # Points of another surface (the ground behind a rim) left out: 5 cm off in range.
+        bound = _FB_PX_M * _OTHER_SURFACE_M / float(np.mean(depth[foot])) ** 2
+        for _ in range(3):
+            coef, *_ = np.linalg.lstsq(Q[near], disparity[near], rcond=None)
+            near = np.abs(disparity - Q @ coef) < bound
+        centre = foot & (np.abs(a) <= 0.5) & (np.abs(b) <= 0.5)
+        if not centre.any():
+            continue
+        delta = float(depth[centre].mean() - _FB_PX_M / coef[0])
+        pts = P[foot][near]
+        n = np.linalg.svd(pts - pts.mean(axis=0))[2][-1]
+        Cb = _centre_of(tr.camera_model(tr.capture(fb, des.camera), "world"))
+        offset += _link_offset(delta, u, (X - Cb) / np.linalg.norm(X - Cb), n)
+    shift = np.asarray(model.project((X - offset)[None]))[0] - np.asarray(model.project(X[None]))[0]
+    return float(np.linalg.norm(p + shift - np.asarray(cap.target_pixel_true)))
+
+
 def _corrected_final(tr: Any, results: list[Any], half: int) -> float:
     """The last mast image's error (px) once each link's parallax of its anchor's own relief
     is undone, with that relief known exactly (the range maps): a first-order model.
@@ -190,31 +315,21 @@ def _corrected_final(tr: Any, results: list[Any], half: int) -> float:
     """
     import cv2
 
-    des = tr.designation
-    mast = [r for r in results if r.camera == des.camera]
-    approach = [r for r in mast if tr.capture(r.frame, r.camera).stage in ("approach", "handoff")]
-    if not approach or approach[-1].status != "tracked":
+    got = _anchors(tr, results)
+    if got is None:
         return math.nan
-    last = approach[-1]
-    anchors = [(des.frame, np.asarray(des.pixel, dtype=np.float64))]
-    anchors += [
-        (r.frame, np.asarray(r.pixel))
-        for r in mast
-        if r.frame < last.frame and r.status == "tracked" and "reanchored" in r.reason.split("+")
-    ]
+    anchors, last = got
+    des = tr.designation
     ends = [f for f, _ in anchors[1:]] + [last.frame]
     offset = np.zeros(3)
     for (fa, pa), fb in zip(anchors, ends, strict=True):
-        got = _centre_relief(tr, tr.capture(fa, des.camera), pa, half)
-        if got is None:
+        relief = _centre_relief(tr, tr.capture(fa, des.camera), pa, half)
+        if relief is None:
             continue
-        delta, ua, Xa, n = got
+        delta, ua, Xa, n = relief
         mb = tr.camera_model(tr.capture(fb, des.camera), "world", which="true")
-        Cb = np.asarray(mb.unproject([(mb.width - 1) / 2, (mb.height - 1) / 2])[0])
-        ub = (Xa - Cb) / np.linalg.norm(Xa - Cb)
-        if min(abs(float(n @ ua)), abs(float(n @ ub))) < 0.3:
-            continue
-        offset += delta * (ub * float(n @ ua) / float(n @ ub) - ua)
+        Cb = _centre_of(mb)
+        offset += _link_offset(delta, ua, (Xa - Cb) / np.linalg.norm(Xa - Cb), n)
     cap = tr.capture(last.frame, des.camera)
     model = tr.camera_model(cap, "world", which="true")
     p = np.asarray(last.pixel, dtype=np.float64)
@@ -368,11 +483,24 @@ def bench(jobs: int) -> str:
     ]
     for h in HALF_SIZES:
         by = {d["name"]: d for d in done if d["source"] == "stereo" and d["half"] == h}
-        for label, key in (("as tracked", None), ("corrected", "corrected")):
-            vals = [
-                float(by[n]["final"]["final_mast_error_px"] if key is None else by[n][key])
-                for n in names
-            ]
+        rows = (
+            ("as tracked", None),
+            ("corrected, relief known", "corrected"),
+            ("corrected, relief measured at the end", "at_end"),
+        )
+        for label, key in rows:
+            if key == "at_end":  # the median over the draws of the scatter
+                vals = [float(np.median(by[n][key])) for n in names]
+                counts = [
+                    sum(1 for n in names if by[n][key][k] < 1.0)
+                    for k in range(len(by[names[0]][key]))
+                ]
+                label += f" (median of {len(counts)} draws; {min(counts)}-{max(counts)} under 1 px)"
+            else:
+                vals = [
+                    float(by[n]["final"]["final_mast_error_px"] if key is None else by[n][key])
+                    for n in names
+                ]
             ok = sum(1 for v in vals if v < 1.0)
             row = " | ".join(_fmt(v) for v in vals)
             lines.append(f"| {h} px | {label} | {row} | {ok} of {len(names)} |")
