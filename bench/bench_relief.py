@@ -6,7 +6,9 @@ from the simulator's range maps (metres along each pixel's ray, the traverse's `
 files) instead of the stereo pair, in four forms:
 
 * ``stereo``: the shipped tracker (the relief from the stereo pair:
-  :func:`rovertrack.tracking.relief.patch_points`, a quadratic disparity surface);
+  :func:`rovertrack.tracking.relief.patch_points`, a quadratic disparity surface), without
+  the runner's relief correction at the last images (``relief_correction_max_range_m=0``:
+  every run here is the template chain alone, which the correction tables model);
 * ``range map``: every template pixel's own range;
 * ``range map, quadratic``: the range map reduced as the stereo relief is (a quadratic in
   disparity over the template, fitted robustly; pixels farther than 1 px of disparity from it
@@ -52,7 +54,7 @@ SECTION = "relief"
 #: The relief sources (see the module docstring).
 SOURCES = ("stereo", "range_map", "range_map_quadratic", "quadratic_centre_range")
 LABELS = {
-    "stereo": "stereo (shipped)",
+    "stereo": "stereo (shipped, uncorrected)",
     "range_map": "range map",
     "range_map_quadratic": "range map, quadratic",
     "quadratic_centre_range": "quadratic + centre's range",
@@ -135,7 +137,9 @@ def _job(args: tuple[str, str, int]) -> dict[str, Any]:
 
     name, source, half = args
     _use(source)
-    params = TrackerParams().updated({"lk_fine_half_px": half}, "bench_relief")
+    # The chain alone: the runner's relief correction (which this benchmark models) off.
+    over = {"lk_fine_half_px": half, "relief_correction_max_range_m": 0.0}
+    params = TrackerParams().updated(over, "bench_relief")
     with open_traverse(_traverses.ensure(name)) as tr:
         results = [r for r in track_traverse(tr, params=params) if r.reason != "designated"]
         rows = image_errors(tr, results)

@@ -81,6 +81,11 @@ def _job(args: tuple[str, str]) -> dict[str, Any]:
         "summary": summarize(rows),
         "seconds": time.perf_counter() - t0,
         "relief_ms": [r.timings_ms["relief"] for r in results if "relief" in r.timings_ms],
+        "correction": [
+            (r.timings_ms["relief_correction"], "relief_corrected" in r.reason.split("+"))
+            for r in results
+            if "relief_correction" in r.timings_ms
+        ],
         "update_ms": [row["time_ms"] for row in rows if math.isfinite(row["time_ms"])],
         "final_surface": final,
     }
@@ -242,6 +247,18 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
             f"{statistics.median(relief):.0f} ms median of it (the centre's stereo match and the "
             "per-pixel disparities; the pair's rectification is the runner's, which the 3D "
             "check of the same image then finds made).",
+        ]
+    correction = [c for j in ours for c in j["correction"]]
+    if correction:
+        moved = sum(1 for _, done in correction if done)
+        lines += [
+            "",
+            f"The runner's relief correction near the rock (rovertrack.tracking."
+            f"relief_correction; mast images closer than relief_correction_max_range_m): "
+            f"{len(correction)} images, {moved} moved (the others' correction was under 0.3 "
+            f"px, within its own scatter), {statistics.median(c for c, _ in correction):.0f} ms "
+            "median each (SGBM dense stereo around the answer, the links' offsets), its own "
+            "stage after the update: not in the time per update.",
         ]
     surf = [j for j in ours if j.get("final_surface")]
     if surf:

@@ -128,6 +128,11 @@ class TrackerParams:
         resolution and view partly cancel (:func:`~rovertrack.tracking.fine.refine`). On the
         benchmark it took the last mast images from 0.84 to 0.69 px median (9 of 11 under
         1 px, from 8) and the held-out ones from 1.46 to 1.20 px.
+    relief_correction_max_range_m : float, [0, 100]
+        Designation-camera images this close to the target (metres; 0: never) get the
+        runner's relief correction (:mod:`rovertrack.tracking.relief_correction`): the
+        answer moved by the offsets the template chain's links left on the rock, measured
+        from the image's dense stereo.
     """
 
     ncc_level: int = 2
@@ -159,6 +164,7 @@ class TrackerParams:
     lk_fine_min_zncc: float = 0.85
     lk_relief: bool = True
     lk_fine_symmetric: bool = True
+    relief_correction_max_range_m: float = 1.5
 
     def __post_init__(self) -> None:
         hints = get_type_hints(type(self))
@@ -269,6 +275,7 @@ _RANGES: dict[str, tuple[Any, str]] = {
     "lk_fine_half_px": (lambda x: x == 0 or 2 <= x <= 64, "0 (off) or an integer in [2, 64]"),
     "lk_fine_step_px": _between(0, 10, open_lo=True),
     "lk_fine_min_zncc": _between(-1, 1),
+    "relief_correction_max_range_m": _between(0, 100),
 }
 
 

@@ -343,6 +343,18 @@ class _Runner:
         return float(np.linalg.norm(self.target.point_world - _centre(model_world)))
 
 
+# The relief correction's dense stereo: points within this many pixels of the answer (the
+# far anchors' template footprints: 6 px at 9 m is 45 px at 1.2 m), and the smallest and
+# largest moves it makes (outside them the answer is left as it is, and the reason says
+# so). Under 0.3 px a move is within the correction's own scatter: with the stereo pair's
+# per-pixel scatter drawn five times (bench/bench_relief.py) the corrected answers moved by
+# ~0.3 px; applied whatever its size, on 29 simulated traverses the correction made 12 last
+# images better and 11 worse, from 0.3 px 6 better and none worse.
+_RELIEF_REACH_PX = 60
+_RELIEF_MIN_MOVE_PX = 0.3
+_RELIEF_MAX_MOVE_PX = 3.0
+
+
 def _join(*notes: str) -> str:
     return "+".join(n for n in notes if n)
 
@@ -478,6 +490,8 @@ def iter_track_traverse(
     started = {des.camera}
     last_model = {des.camera: tr.camera_model(cap0, "world")}
     last_range = {des.camera: run.range_to_target(last_model[des.camera])}
+    # The designation camera's anchors (their world models), for the relief correction.
+    anchors = [last_model[des.camera]]
     for cap in later:
         cam = cap.camera
         image, problem = _read_image(tr, cap)
@@ -529,9 +543,86 @@ def iter_track_traverse(
         )
         if res.ok:
             res = run.check(res, cap, pred, getattr(tracker, "reject_last", None), image)
+        if isinstance(tracker, Tracker) and cam == des.camera:
+            limit = params.relief_correction_max_range_m
+            if res.status == "tracked" and 0 < rng <= limit:
+                res = _relief_corrected(run, res, cap, image, anchors, model)
+            if "reanchored" in res.reason.split("+"):
+                anchors.append(model)
         timings = dict(res.timings_ms)
         timings["total"] = timings.get("total", 0.0) + t_pred + timings.get("check_3d", 0.0)
         yield dataclasses.replace(res, timings_ms=timings)
+
+
+def _relief_corrected(
+    run: _Runner,
+    res: TrackResult,
+    cap: Capture,
+    image: NDArray[np.float32],
+    anchors: Sequence[Any],
+    model: Any,
+) -> TrackResult:
+    """``res`` with its pixel moved by the offsets its template chain's links left on the
+    rock (:mod:`rovertrack.tracking.relief_correction`), measured from this image's dense
+    stereo; the tracker's own state is not changed. The reason notes ``relief_corrected``,
+    or ``relief_uncorrected:WHY`` when it could not be done."""
+    from rovertrack.geometry import apply
+    from rovertrack.handoff.stereo import StereoParams, dense_stereo
+    from rovertrack.tracking.relief_correction import link_offset_sum
+
+    t0 = time.perf_counter()
+    p = run.params
+
+    def done(note: str, pixel: FloatArray | None = None) -> TrackResult:
+        timings = {**res.timings_ms, "relief_correction": 1e3 * (time.perf_counter() - t0)}
+        timings["total"] = timings.get("total", 0.0) + timings["relief_correction"]
+        out = dataclasses.replace(res, reason=_join(res.reason, note), timings_ms=timings)
+        if pixel is not None:
+            warp = np.array(res.warp, dtype=np.float64)
+            warp[:, 2] = pixel
+            out = dataclasses.replace(out, pixel=pixel, warp=warp)
+        return out
+
+    st, _, _ = run.stereo(cap)
+    if st is None or run.target is None:
+        return done("relief_uncorrected:no_stereo")
+    pixel = np.asarray(res.pixel, dtype=np.float64)
+    r = run.range_to_target(model)
+    sp = StereoParams(min_depth_m=0.8 * r, max_depth_m=1.25 * r, roi_half_px=_RELIEF_REACH_PX + 20)
+    cloud = dense_stereo(
+        image, st.right_image, st.left_model, st.right_model, params=sp, centre=pixel,
+        saturation=p.saturation, pair=st.pair,
+    )  # fmt: skip
+    if not cloud.ok:
+        return done(f"relief_uncorrected:{cloud.reason}")
+    near = cloud.valid & (np.hypot(*(cloud.pixels_left - pixel).T) <= _RELIEF_REACH_PX)
+    X_rover = cloud.point_at(pixel, radius_px=4.0)
+    if int(near.sum()) < 100 or not np.all(np.isfinite(X_rover)):
+        return done("relief_uncorrected:no_surface")
+    T = cap.T_world_from_rover_est
+    points = np.asarray(apply(T, cloud.points[near]))
+    X = np.asarray(apply(T, np.asarray(X_rover)[None]))[0]
+    centres = np.array([_centre(m) for m in anchors])
+    focal = np.array([_focal_towards(m, X) for m in anchors])
+    ends = np.vstack([centres[1:], _centre(model)[None]])
+    got = link_offset_sum(centres, focal, ends, points, X, half_px=p.lk_fine_half_px)
+    shift = np.asarray(model.project(np.stack([X - got.offset, X])), dtype=np.float64)
+    move = shift[0] - shift[1]
+    if not np.all(np.isfinite(move)) or float(np.hypot(*move)) > _RELIEF_MAX_MOVE_PX:
+        return done("relief_uncorrected:too_large")
+    if float(np.hypot(*move)) < _RELIEF_MIN_MOVE_PX:
+        return done("relief_uncorrected:within_noise")
+    return done("relief_corrected", pixel + move)
+
+
+def _focal_towards(model: Any, X: FloatArray) -> float:
+    """Pixels per radian of ``model`` around its ray to ``X``."""
+    C = _centre(model)
+    u = (X - C) / np.linalg.norm(X - C)
+    side = np.cross(u, [0.0, 0.0, 1.0] if abs(u[2]) < 0.9 else [1.0, 0.0, 0.0])
+    side /= np.linalg.norm(side)
+    px = np.asarray(model.project(np.stack([C + u, C + u + 1e-3 * side])), dtype=np.float64)
+    return float(np.linalg.norm(px[1] - px[0])) / 1e-3
 
 
 def track_traverse(

@@ -91,7 +91,10 @@ target point is a few millimetres off that surface along the line of sight, whic
 64-74 deg from the designation to the last mast image. With the centre's own range (and a 19x19
 fine template) the last image is under 1 px on 10 of 11 traverses, but that relief (0.005-0.03
 px of disparity beyond 4 m) is far below what the stereo pair resolves there (0.1-0.2 px per
-pixel). A new fine template is cut (and its relief measured) with every re-anchor.
+pixel). Near the rock it is millimetres, which the stereo pair does resolve: the runner undoes,
+in the images closer than ``relief_correction_max_range_m``, the offsets the links left,
+measured from their dense stereo (:mod:`rovertrack.tracking.relief_correction`). A new fine
+template is cut (and its relief measured) with every re-anchor.
 
 Template sizes
 --------------

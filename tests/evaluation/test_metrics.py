@@ -204,3 +204,12 @@ def test_surface_offset_is_nan_off_the_surface() -> None:
     rng[:, 110:120] *= 1.5  # a depth edge at column 110
     for px in ([150.0, 99.5], [109.5, 99.5], [-3.0, 99.5], [np.nan, 99.5]):
         assert math.isnan(surface_offset(model, rng, px, X).offset_m)
+
+
+def test_the_relief_correction_is_not_in_the_update_time() -> None:
+    """The runner's relief correction near the rock is its own stage after the update."""
+    tr = FakeTraverse({(1, "mast_left"): _cap(1, "approach", [100.0, 100.0], "visible")})
+    r = _res(1, "mast_left", "tracked", [100.0, 100.0])
+    r.timings_ms["relief_correction"] = 35.0
+    r.timings_ms["total"] += 35.0
+    assert image_errors(tr, [r])[0]["time_ms"] == 2.0

@@ -327,3 +327,29 @@ def test_unreadable_image_is_a_result_naming_the_file_and_the_run_goes_on(
     assert max(error_px(clear, r) for r in after if r.status == "tracked") < 1.0
     # a round trip through the CSV keeps the status
     assert TrackResult.from_row(bad[0].to_row()).status == "missing_image"
+
+
+def test_relief_correction_moves_only_close_answers(
+    clear: Traverse, clear_results: list[TrackResult]
+) -> None:
+    """Near the rock (relief_correction_max_range_m) the answer may be moved by the offsets
+    the links' relief left (0.3-3 px), always said in the reason; nothing else changes."""
+    off = track_traverse(clear, params=PARAMS.updated({"relief_correction_max_range_m": 0}, "t"))
+    assert len(off) == len(clear_results)
+    noted = 0
+    for a, b in zip(clear_results, off, strict=True):
+        assert "relief_" not in b.reason
+        notes = [n for n in a.reason.split("+") if n.startswith("relief_")]
+        if notes:
+            noted += 1
+            cap = clear.capture(a.frame, a.camera)
+            model = clear.camera_model(cap, "world", which="true")
+            C = model.unproject([(model.width - 1) / 2, (model.height - 1) / 2])[0]
+            assert clear.target_world is not None
+            assert np.linalg.norm(clear.target_world - C) < 1.6  # the estimate says < 1.5 m
+        move = float(np.hypot(*(a.pixel - b.pixel))) if a.status != "lost" else 0.0
+        if notes == ["relief_corrected"]:
+            assert 0.3 <= move <= 3.0, (a.frame, move)
+        else:
+            assert move == 0.0, (a.frame, a.reason, move)
+    assert noted >= 1
