@@ -68,9 +68,20 @@ _OUTLIER_PX = 1.0
 _OTHER_SURFACE_M = 0.05
 
 
+def _ranges_at(ranges: Any, px: Any) -> Any:
+    """A range map at pixels ``px`` (N, 2), bilinear; NaN off the map."""
+    import cv2
+
+    px = np.asarray(px, dtype=np.float32).reshape(1, -1, 2)
+    got = cv2.remap(
+        np.asarray(ranges, dtype=np.float32), px, None, cv2.INTER_LINEAR,
+        borderValue=float("nan"),
+    )  # fmt: skip
+    return np.asarray(got, dtype=np.float64).ravel()
+
+
 def _range_points(view: Any, pixels: Any, source: str) -> Any:
     """World points (estimated frame) under ``pixels`` from the capture's range map."""
-    import cv2
 
     from rovertrack.geometry import apply, invert
 
@@ -80,13 +91,7 @@ def _range_points(view: Any, pixels: Any, source: str) -> Any:
         return None
     px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
     model = tr.camera_model(cap, "world", which="true")
-    r = cv2.remap(
-        ranges.astype(np.float32),
-        px[:, 0].astype(np.float32)[None],
-        px[:, 1].astype(np.float32)[None],
-        cv2.INTER_LINEAR,
-        borderValue=float("nan"),
-    ).ravel()
+    r = _ranges_at(ranges, px)
     if not np.all(np.isfinite(r)):
         return None
     drop = np.zeros(len(px), dtype=bool)
@@ -162,18 +167,13 @@ def _centre_relief(tr: Any, cap: Any, pixel: Any, half: int) -> Any:
     """The anchor's own relief from the range map: (the centre's range less that of the
     quadratic fitted over the template, m; its ray's direction; its point; the normal of the
     plane through the template's points), world frame of the true poses."""
-    import cv2
 
-    ranges = tr.depth(cap).astype(np.float32)
     model = tr.camera_model(cap, "world", which="true")
     offs = np.arange(-half, half + 1.0)
     du, dv = np.meshgrid(offs, offs)
     grid = np.stack([du.ravel(), dv.ravel()], -1)
     px = np.vstack([pixel + grid, pixel])
-    r = cv2.remap(
-        ranges, px[:, 0].astype(np.float32)[None], px[:, 1].astype(np.float32)[None],
-        cv2.INTER_LINEAR, borderValue=float("nan"),
-    ).ravel()  # fmt: skip
+    r = _ranges_at(tr.depth(cap), px)
     if not np.all(np.isfinite(r)):
         return None
     o, d = model.unproject(px)
@@ -241,10 +241,11 @@ def _corrected_at_end(
 def _at_end_once(
     tr: Any, anchors: list[tuple[int, Any]], last: Any, half: int, sigma_px: float, seed: int
 ) -> float:
-    """One draw of :func:`_corrected_at_end`."""
-    import cv2
-
+    """One draw of :func:`_corrected_at_end`: the tracker's own model
+    (:func:`rovertrack.tracking.relief_correction.link_offset_sum`) on the range map's points."""
     from rovertrack.geometry import apply, invert
+    from rovertrack.tracking.relief_correction import link_offset_sum
+    from rovertrack.tracking.run import _focal_towards
 
     des = tr.designation
     cap = tr.capture(last.frame, des.camera)
@@ -253,10 +254,7 @@ def _at_end_once(
     offs = np.arange(-60.0, 61.0)
     du, dv = np.meshgrid(offs, offs)
     px = p + np.stack([du.ravel(), dv.ravel()], -1)
-    r = cv2.remap(
-        tr.depth(cap).astype(np.float32), px[:, 0].astype(np.float32)[None],
-        px[:, 1].astype(np.float32)[None], cv2.INTER_LINEAR, borderValue=float("nan"),
-    ).ravel()  # fmt: skip
+    r = _ranges_at(tr.depth(cap), px)
     keep = np.isfinite(r)
     px, r = px[keep], r[keep]
     rng = np.random.default_rng(seed)
@@ -267,43 +265,15 @@ def _at_end_once(
     T = cap.T_world_from_rover_est @ invert(cap.T_world_from_rover_true)
     P = np.asarray(apply(T, np.asarray(o) + r[:, None] * d))
     X = P[np.hypot(*(px - p).T) <= 1.0].mean(axis=0)
-    ends = [f for f, _ in anchors[1:]] + [last.frame]
-    offset = np.zeros(3)
-    for (fa, _), fb in zip(anchors, ends, strict=True):
-        ma = tr.camera_model(tr.capture(fa, des.camera), "world")
-        Ca = _centre_of(ma)
-        u = (X - Ca) / np.linalg.norm(X - Ca)
-        e1 = np.cross(u, [0.0, 0.0, 1.0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(u, e1)
-        w = P - Ca
-        depth = w @ u
-        # Pixels per radian along the ray (the anchor's focal length there).
-        ends_px = np.asarray(ma.project(np.stack([Ca + u, Ca + u + 1e-3 * e1])))
-        focal = float(np.linalg.norm(ends_px[1] - ends_px[0])) / 1e-3
-        a, b = focal * (w @ e1) / depth, focal * (w @ e2) / depth
-        foot = (np.abs(a) <= half) & (np.abs(b) <= half)
-        if int(foot.sum()) < 30:
-            continue
-        q = np.stack([a[foot], b[foot]], -1) / 8.0
-        Q = np.column_stack([np.ones(len(q)), q, q**2, q[:, 0] * q[:, 1]])
-        disparity = _FB_PX_M / depth[foot]
-        near = np.ones(len(q), dtype=bool)
-        # Points of another surface (the ground behind a rim) left out: 5 cm off in range.
-        bound = _FB_PX_M * _OTHER_SURFACE_M / float(np.mean(depth[foot])) ** 2
-        for _ in range(3):
-            coef, *_ = np.linalg.lstsq(Q[near], disparity[near], rcond=None)
-            near = np.abs(disparity - Q @ coef) < bound
-        centre = foot & (np.abs(a) <= 0.5) & (np.abs(b) <= 0.5)
-        if not centre.any():
-            continue
-        delta = float(depth[centre].mean() - _FB_PX_M / coef[0])
-        pts = P[foot][near]
-        n = np.linalg.svd(pts - pts.mean(axis=0))[2][-1]
-        Cb = _centre_of(tr.camera_model(tr.capture(fb, des.camera), "world"))
-        offset += _link_offset(delta, u, (X - Cb) / np.linalg.norm(X - Cb), n)
-    shift = np.asarray(model.project((X - offset)[None]))[0] - np.asarray(model.project(X[None]))[0]
-    return float(np.linalg.norm(p + shift - np.asarray(cap.target_pixel_true)))
+    models = [tr.camera_model(tr.capture(f, des.camera), "world") for f, _ in anchors]
+    centres = np.array([_centre_of(m) for m in models])
+    focal = [_focal_towards(m, X) for m in models]
+    ends = np.vstack([centres[1:], _centre_of(model)[None]])
+    got = link_offset_sum(
+        centres, focal, ends, P, X, half_px=half, other_surface_m=_OTHER_SURFACE_M
+    )
+    shift = np.asarray(model.project(np.stack([X - got.offset, X])))
+    return float(np.linalg.norm(p + shift[0] - shift[1] - np.asarray(cap.target_pixel_true)))
 
 
 def _corrected_final(tr: Any, results: list[Any], half: int) -> float:
@@ -317,7 +287,6 @@ def _corrected_final(tr: Any, results: list[Any], half: int) -> float:
     and taken off the last answer's point on the surface. Links seen within 73 deg of
     grazing (``|n.u| < 0.3``) are left as they are (the plane and ``delta`` are ill-defined).
     """
-    import cv2
 
     got = _anchors(tr, results)
     if got is None:
@@ -337,8 +306,7 @@ def _corrected_final(tr: Any, results: list[Any], half: int) -> float:
     cap = tr.capture(last.frame, des.camera)
     model = tr.camera_model(cap, "world", which="true")
     p = np.asarray(last.pixel, dtype=np.float64)
-    at = np.asarray(p, dtype=np.float32).reshape(1, 1, 2)
-    r = float(cv2.remap(tr.depth(cap).astype(np.float32), at, None, cv2.INTER_LINEAR)[0, 0])
+    r = float(_ranges_at(tr.depth(cap), p[None])[0])
     o, d = model.unproject(p[None])
     X = np.asarray(o)[0] + r * np.asarray(d)[0] / np.linalg.norm(d[0])
     fixed = np.asarray(model.project((X - offset)[None]))[0]
@@ -381,12 +349,7 @@ def _residual_job(name: str) -> list[tuple[float, float, float, float]]:
                 continue
             px = np.vstack([t + grid, t])
             model = tr.camera_model(cap, "rover", which="true")
-            r = cv2.remap(
-                ranges.astype(np.float32),
-                px[:, 0].astype(np.float32)[None],
-                px[:, 1].astype(np.float32)[None],
-                cv2.INTER_LINEAR,
-            ).ravel()
+            r = _ranges_at(ranges, px)
             o, d = model.unproject(px)
             z = apply(invert(st.pair.T_frame_from_rect), np.asarray(o) + r[:, None] * d)[:, 2]
             true_disp = st.pair.focal_px * st.pair.baseline_m / z

@@ -546,7 +546,7 @@ def iter_track_traverse(
         if isinstance(tracker, Tracker) and cam == des.camera:
             limit = params.relief_correction_max_range_m
             if res.status == "tracked" and 0 < rng <= limit:
-                res = _relief_corrected(run, res, cap, image, anchors, model)
+                res = _relief_corrected(run, res, cap, image, anchors, model, rng)
             if "reanchored" in res.reason.split("+"):
                 anchors.append(model)
         timings = dict(res.timings_ms)
@@ -561,11 +561,13 @@ def _relief_corrected(
     image: NDArray[np.float32],
     anchors: Sequence[Any],
     model: Any,
+    r: float,
 ) -> TrackResult:
-    """``res`` with its pixel moved by the offsets its template chain's links left on the
-    rock (:mod:`rovertrack.tracking.relief_correction`), measured from this image's dense
-    stereo; the tracker's own state is not changed. The reason notes ``relief_corrected``,
-    or ``relief_uncorrected:WHY`` when it could not be done."""
+    """``res`` (an image ``r`` metres from the 3D target) with its pixel moved by the
+    offsets its template chain's links left on the rock
+    (:mod:`rovertrack.tracking.relief_correction`), measured from this image's dense stereo;
+    the tracker's own state is not changed. The reason notes ``relief_corrected``, or
+    ``relief_uncorrected:WHY`` when it could not be done."""
     from rovertrack.geometry import apply
     from rovertrack.handoff.stereo import StereoParams, dense_stereo
     from rovertrack.tracking.relief_correction import link_offset_sum
@@ -587,7 +589,6 @@ def _relief_corrected(
     if st is None or run.target is None:
         return done("relief_uncorrected:no_stereo")
     pixel = np.asarray(res.pixel, dtype=np.float64)
-    r = run.range_to_target(model)
     sp = StereoParams(min_depth_m=0.8 * r, max_depth_m=1.25 * r, roi_half_px=_RELIEF_REACH_PX + 20)
     cloud = dense_stereo(
         image, st.right_image, st.left_model, st.right_model, params=sp, centre=pixel,

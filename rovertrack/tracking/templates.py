@@ -56,12 +56,19 @@ class Anchor:
     lk: tuple[AffineTemplate, ...]
     lk_fine: tuple[AffineTemplate, ...]  # the same at level 0 only (empty for lk_levels 1)
     small: AffineTemplate | None = None  # the final translation-only template
-    # The level-0 crop the templates were cut from (what LK matches: locally normalised),
-    # and its validity; pixel p of the image is p - origin there.
-    image0: NDArray[np.float32] | None = None
-    mask0: NDArray[np.bool_] | None = None
-    # The crop itself (raw intensities, validity): what :func:`consistent` re-normalises.
+    # The crop the templates were cut from (raw intensities, validity, pyramid): what
+    # :func:`consistent` re-normalises; pixel p of the image is p - origin there.
     crop: Crop | None = None
+
+    @property
+    def image0(self) -> NDArray[np.float32] | None:
+        """The crop's level 0 as LK matches it (locally normalised), or None."""
+        return None if self.crop is None else self.crop.lk_images[0]
+
+    @property
+    def mask0(self) -> NDArray[np.bool_] | None:
+        """The validity of :attr:`image0`, or None."""
+        return None if self.crop is None else self.crop.masks[0]
 
 
 @dataclass(frozen=True, eq=False)
@@ -193,8 +200,6 @@ def _anchor(
         lk=lk,
         lk_fine=fine,
         small=small,
-        image0=crop.lk_images[0],
-        mask0=crop.masks[0],
         crop=crop,
     )
 
