@@ -12,7 +12,7 @@ from pathlib import Path
 from rovertrack.sim.config import load_config
 from rovertrack.sim.scenario import made_with, simulate
 
-__all__ = ["HELD_OUT", "ROBUSTNESS", "ROOT", "SEEDS", "ensure"]
+__all__ = ["HELD_OUT", "MORE", "ROBUSTNESS", "ROOT", "SEEDS", "ensure"]
 
 ROOT = Path("out/bench/traverses")
 
@@ -34,10 +34,15 @@ HELD_OUT: dict[str, list[str]] = {f"seed{k:02d}": [f"seed={k}"] for k in range(1
 }
 
 
+#: Nine more seeds, made after every default but one was chosen (seed22 then showed the relief
+#: correction's 3 px cap refusing a right 4.6 px move; the cap is 8 px since).
+MORE: dict[str, list[str]] = {f"seed{k:02d}": [f"seed={k}"] for k in range(17, 26)}
+
+
 def ensure(name: str, *, preset: str = "demo", root: Path = ROOT) -> Path:
-    """The traverse of scenario ``name`` (a key of SEEDS, ROBUSTNESS or HELD_OUT), simulated
-    if needed."""
-    overrides = {**SEEDS, **ROBUSTNESS, **HELD_OUT}[name]
+    """The traverse of scenario ``name`` (a key of SEEDS, ROBUSTNESS, HELD_OUT or MORE),
+    simulated if needed."""
+    overrides = {**SEEDS, **ROBUSTNESS, **HELD_OUT, **MORE}[name]
     seeds = [int(o.split("=", 1)[1]) for o in overrides if o.startswith("seed=")]
     rest = [o for o in overrides if not o.startswith("seed=")]
     cfg = load_config(preset, overrides=rest, seed=seeds[0] if seeds else None)
@@ -51,5 +56,5 @@ def ensure(name: str, *, preset: str = "demo", root: Path = ROOT) -> Path:
 if __name__ == "__main__":  # make them all: python bench/_traverses.py
     import sys
 
-    for n in [*SEEDS, *ROBUSTNESS, *HELD_OUT]:
+    for n in [*SEEDS, *ROBUSTNESS, *HELD_OUT, *MORE]:
         print(n, ensure(n), file=sys.stderr, flush=True)

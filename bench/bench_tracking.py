@@ -4,16 +4,17 @@ Traverses (bench/_traverses.py, simulated once into out/bench/traverses/): the d
 seeds with the default drift, and the issue's robustness scenarios (target occluded at one stop,
 sun moving 20 deg between stops, 1 m steps, doubled drift); then, for our tracker and its
 ablations only, held-out traverses no default was chosen on (six more seeds, the moving sun
-on three of them). Every method is run by
-:func:`rovertrack.tracking.run.track_traverse` with the same predictions; jobs (traverse x
-method) run in parallel processes, one core each. Errors are against the true target pixel
-(:mod:`rovertrack.evaluation.metrics`); a failure is an image whose answer is > 5 px off (or
-missing) while the target is visible; "unflagged" failures are those the method called tracked.
+on three of them); and, for our tracker alone, nine more seeds (``_traverses.MORE``). Every
+method is run by :func:`rovertrack.tracking.run.track_traverse` with the same predictions;
+jobs (traverse x method) run in parallel processes, one core each. Errors are against the true
+target pixel (:mod:`rovertrack.evaluation.metrics`); a failure is an image whose answer is > 5 px
+off (or missing) while the target is visible; "unflagged" failures are those the method called
+tracked.
 
 Usage::
 
     .venv/bin/python bench/bench_tracking.py [--methods a,b] [--jobs 2] [--no-held-out] \\
-        [--output docs/benchmarks.md]
+        [--no-more] [--output docs/benchmarks.md]
 """
 
 from __future__ import annotations
@@ -202,6 +203,48 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
             cells = [m, *_accuracy_cells(s), str(s["failures"]), str(s["flagged"])]
             cells += [str(s["unflagged"]), str(s["status"]["lost"])]
             lines.append("| " + " | ".join(cells) + " |")
+    more = [n for n in _traverses.MORE if any(j["traverse"] == n for j in jobs)]
+    if more and "rovertrack" in methods:
+        sel = [j for j in jobs if j["method"] == "rovertrack" and j["traverse"] in more]
+        s = _pooled(sel)
+        cells = ["rovertrack", *_accuracy_cells(s), str(s["failures"]), str(s["flagged"])]
+        cells += [str(s["unflagged"]), str(s["status"]["lost"])]
+        lines += [
+            "",
+            f"**More seeds** ({len(more)} traverses: {', '.join(more)}; made after every default "
+            "but one was chosen: seed22 showed the relief correction's former 3 px cap refusing "
+            "a right 4.6 px move), our tracker.",
+            "",
+            "| method | answered | mast median | mast p95 | final median / max | body median | "
+            "failures (> 5 px) | flagged | unflagged | lost |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+            "| " + " | ".join(cells) + " |",
+        ]
+    groups = [("demo + 10 seeds", list(_traverses.SEEDS)), ("held out", held), ("more", more)]
+    finals = {
+        j["traverse"]: j["summary"]["final_mast_error_px"]
+        for j in jobs
+        if j["method"] == "rovertrack"
+    }
+    rows = [(g, [n for n in ns if n in finals]) for g, ns in groups]
+    rows = [(g, ns) for g, ns in rows if ns]
+    if rows:
+        total = sum(len(ns) for _, ns in rows)
+        under = sum(1 for _, ns in rows for n in ns if finals[n] < 1.0)
+        lines += [
+            "",
+            f"rovertrack's last mast image per traverse (px; lost: no answer): under 1 px on "
+            f"{under} of {total}.",
+            "",
+            "| traverses | last mast image (px) | under 1 px |",
+            "|---|---|---:|",
+        ]
+        for g, ns in rows:
+            listed = ", ".join(
+                f"{n} {_fmt(finals[n])}" if math.isfinite(finals[n]) else f"{n} lost" for n in ns
+            )
+            k = sum(1 for n in ns if finals[n] < 1.0)
+            lines.append(f"| {g} | {listed} | {k} of {len(ns)} |")
     lines += [
         "",
         "**Robustness scenarios** (demo seed): per scenario and method, mast median / p95 error "
@@ -315,6 +358,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_false",
         help="skip the held-out traverses (our tracker and its ablations only)",
     )
+    parser.add_argument(
+        "--no-more",
+        dest="more",
+        action="store_false",
+        help="skip the nine more seeds (our tracker only)",
+    )
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args(argv)
     methods = [m for m in args.methods.split(",") if m]
@@ -327,6 +376,10 @@ def main(argv: list[str] | None = None) -> int:
         ours = [m for m in methods if m == "rovertrack" or m in VARIANTS]
         work += [(n, m) for n in _traverses.HELD_OUT for m in ours]
         for n in _traverses.HELD_OUT:
+            _traverses.ensure(n)
+    if args.more and "rovertrack" in methods:
+        work += [(n, "rovertrack") for n in _traverses.MORE]
+        for n in _traverses.MORE:
             _traverses.ensure(n)
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         jobs = list(pool.map(_job, work))

@@ -25,14 +25,17 @@ points around the answer and sums the offsets the links left, to first order:
 * links seen within 73 deg of grazing (``|n.u| < 0.3``) are left as they are.
 
 The target is then about ``X - sum``; :class:`Tracker`'s runner reports the answer moved by
-that sum's image (``rovertrack.tracking.run``), without changing the tracker's own state.
+that sum's image (``rovertrack.tracking.run``) and moves its 3D target there (the hazard
+cameras' handoff starts from it), without changing the tracker's own templates.
 
 The runner measures it with SGBM dense stereo (:func:`rovertrack.handoff.stereo.dense_stereo`)
-around the answer and moves the answer only by 0.3-3 px (under 0.3 px the correction is within
-its own scatter). On the benchmark's 11 traverses the last mast image went from 0.69 to
-0.50 px (median) and from 9 to 10 of 11 under 1 px (seed07 3.88 -> 2.95 px, seed08 1.37 ->
-0.80 px); on 29 simulated traverses (the benchmark's, the held-out ones and nine fresh seeds)
-6 last images got better and none worse (docs/benchmarks.md). ~35 ms an image. Pure arrays.
+around the answer and moves the answer only by 0.3-8 px (under 0.3 px the correction is within
+its own scatter; over 8 px it was measured on another surface). On the benchmark's 11
+traverses the last mast image went from 0.69 to 0.50 px (median) and from 9 to 10 of 11 under
+1 px (seed07 3.88 -> 2.95 px, seed08 1.37 -> 0.80 px); on 29 simulated traverses (the
+benchmark's, the held-out ones and nine fresh seeds) 7 last images got better and none worse
+(seed22, a fresh seed, 4.88 -> 0.29 px: a 4.6 px move; docs/benchmarks.md). ~35 ms an image.
+Pure arrays.
 """
 
 from __future__ import annotations

@@ -349,10 +349,13 @@ class _Runner:
 # so). Under 0.3 px a move is within the correction's own scatter: with the stereo pair's
 # per-pixel scatter drawn five times (bench/bench_relief.py) the corrected answers moved by
 # ~0.3 px; applied whatever its size, on 29 simulated traverses the correction made 12 last
-# images better and 11 worse, from 0.3 px 6 better and none worse.
+# images better and 11 worse, from 0.3 px 6 better and none worse. The largest move those 29
+# traverses called for was 4.6 px (seed22, 4.9 -> 0.3 px; every move over 0.9 px made its
+# image better): 8 px, about 8 mm at 1.2 m, is beyond any relief offset seen and is there to
+# refuse a correction measured on another surface.
 _RELIEF_REACH_PX = 60
 _RELIEF_MIN_MOVE_PX = 0.3
-_RELIEF_MAX_MOVE_PX = 3.0
+_RELIEF_MAX_MOVE_PX = 8.0
 
 
 def _join(*notes: str) -> str:
@@ -566,8 +569,9 @@ def _relief_corrected(
     """``res`` (an image ``r`` metres from the 3D target) with its pixel moved by the
     offsets its template chain's links left on the rock
     (:mod:`rovertrack.tracking.relief_correction`), measured from this image's dense stereo;
-    the tracker's own state is not changed. The reason notes ``relief_corrected``, or
-    ``relief_uncorrected:WHY`` when it could not be done."""
+    the tracker's own state is not changed, the 3D target (verified at this image) moves with
+    the answer. The reason notes ``relief_corrected``, or ``relief_uncorrected:WHY`` when it
+    could not be done."""
     from rovertrack.geometry import apply
     from rovertrack.handoff.stereo import StereoParams, dense_stereo
     from rovertrack.tracking.relief_correction import link_offset_sum
@@ -613,6 +617,11 @@ def _relief_corrected(
         return done("relief_uncorrected:too_large")
     if float(np.hypot(*move)) < _RELIEF_MIN_MOVE_PX:
         return done("relief_uncorrected:within_noise")
+    src = run.target.capture
+    if (src.frame, src.camera) == (cap.frame, cap.camera):
+        # The 3D target this image verified moves with its answer: the next predictions and
+        # the hazard cameras' handoff (which starts from the target's pixel) start from it.
+        run.target = dataclasses.replace(run.target, point_world=X - got.offset, pixel=pixel + move)
     return done("relief_corrected", pixel + move)
 
 

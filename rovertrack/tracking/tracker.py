@@ -93,7 +93,8 @@ fine template) the last image is under 1 px on 10 of 11 traverses, but that reli
 px of disparity beyond 4 m) is far below what the stereo pair resolves there (0.1-0.2 px per
 pixel). Near the rock it is millimetres, which the stereo pair does resolve: the runner undoes,
 in the images closer than ``relief_correction_max_range_m``, the offsets the links left,
-measured from their dense stereo (:mod:`rovertrack.tracking.relief_correction`). A new fine
+measured from their dense stereo (:mod:`rovertrack.tracking.relief_correction`), and moves
+the 3D target with the answer, so that the hazard cameras' handoff starts from it. A new fine
 template is cut (and its relief measured) with every re-anchor.
 
 Template sizes

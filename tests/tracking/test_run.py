@@ -333,7 +333,7 @@ def test_relief_correction_moves_only_close_answers(
     clear: Traverse, clear_results: list[TrackResult]
 ) -> None:
     """Near the rock (relief_correction_max_range_m) the answer may be moved by the offsets
-    the links' relief left (0.3-3 px), always said in the reason; nothing else changes."""
+    the links' relief left (0.3-8 px), always said in the reason; nothing else changes."""
     off = track_traverse(clear, params=PARAMS.updated({"relief_correction_max_range_m": 0}, "t"))
     assert len(off) == len(clear_results)
     noted = 0
@@ -349,7 +349,41 @@ def test_relief_correction_moves_only_close_answers(
             assert np.linalg.norm(clear.target_world - C) < 1.6  # the estimate says < 1.5 m
         move = float(np.hypot(*(a.pixel - b.pixel))) if a.status != "lost" else 0.0
         if notes == ["relief_corrected"]:
-            assert 0.3 <= move <= 3.0, (a.frame, move)
+            assert 0.3 <= move <= 8.0, (a.frame, move)
         else:
             assert move == 0.0, (a.frame, a.reason, move)
     assert noted >= 1
+
+
+def test_relief_corrected_answer_moves_the_3d_target(
+    clear: Traverse, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A relief-corrected mast answer moves the 3D target with it: the hazard camera's
+    handoff (which starts from the target's pixel) lands where the corrected point does."""
+    from rovertrack.tracking import relief_correction
+    from rovertrack.tracking.relief_correction import LinkSum
+
+    offsets: list[tuple[np.ndarray, np.ndarray]] = []  # (the answer's point, the offset)
+
+    def run(size_m: float) -> list[TrackResult]:
+        def fake(centres: Any, focal: Any, ends: Any, points: Any, X: Any, **_: Any) -> LinkSum:
+            side = np.cross(np.asarray(X) - np.asarray(ends)[-1], [0.0, 0.0, 1.0])
+            offsets.append((np.asarray(X), size_m * side / np.linalg.norm(side)))
+            return LinkSum(offsets[-1][1], 1, len(centres))
+
+        monkeypatch.setattr(relief_correction, "link_offset_sum", fake)
+        return track_traverse(clear, params=PARAMS)
+
+    still, moved = run(0.0), run(0.008)  # 8 mm across the line of sight
+    assert any("relief_corrected" in r.reason.split("+") for r in moved)
+    assert not any("relief_corrected" in r.reason for r in still)
+    X, d = offsets[-1]  # the last mast image's, where the handoff starts
+    first = {r.camera: r for r in reversed(moved) if r.camera.startswith("hazcam")}
+    first_still = {r.camera: r for r in reversed(still) if r.camera.startswith("hazcam")}
+    assert first and first.keys() == first_still.keys()
+    for cam, r in first.items():
+        model = clear.camera_model(clear.capture(r.frame, cam), "world")
+        expected = np.asarray(model.project(np.stack([X - d, X])))
+        want = float(np.hypot(*(expected[0] - expected[1])))
+        got = float(np.hypot(*(r.pixel - first_still[cam].pixel)))
+        assert want > 1.0 and abs(got - want) < 0.3 * want, (cam, got, want)
