@@ -35,7 +35,7 @@ HELD_OUT: dict[str, list[str]] = {f"seed{k:02d}": [f"seed={k}"] for k in range(1
 
 
 #: Nine more seeds, made after every default but one was chosen (seed22 then showed the relief
-#: correction's 3 px cap refusing a right 4.6 px move; the cap is 8 px since).
+#: correction's 3 px cap refusing a right 4.6 px move; the cap is 10 mm on the rock since).
 MORE: dict[str, list[str]] = {f"seed{k:02d}": [f"seed={k}"] for k in range(17, 26)}
 
 

@@ -213,7 +213,7 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
             "",
             f"**More seeds** ({len(more)} traverses: {', '.join(more)}; made after every default "
             "but one was chosen: seed22 showed the relief correction's former 3 px cap refusing "
-            "a right 4.6 px move), our tracker.",
+            "a right 4.6 px move; its cap is 10 mm on the rock since), our tracker.",
             "",
             "| method | answered | mast median | mast p95 | final median / max | body median | "
             "failures (> 5 px) | flagged | unflagged | lost |",

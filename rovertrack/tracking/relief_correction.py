@@ -29,8 +29,9 @@ that sum's image (``rovertrack.tracking.run``) and moves its 3D target there (th
 cameras' handoff starts from it), without changing the tracker's own templates.
 
 The runner measures it with SGBM dense stereo (:func:`rovertrack.handoff.stereo.dense_stereo`)
-around the answer and moves the answer only by 0.3-8 px (under 0.3 px the correction is within
-its own scatter; over 8 px it was measured on another surface). On the benchmark's 11
+around the answer and moves the answer only by 0.3 px or more (less is within the correction's
+own scatter) and for an offset of at most 10 mm on the rock (a chain's relief leaves a few
+millimetres; centimetres were measured on another surface). On the benchmark's 11
 traverses the last mast image went from 0.69 to 0.50 px (median) and from 9 to 10 of 11 under
 1 px (seed07 3.88 -> 2.95 px, seed08 1.37 -> 0.80 px); on 29 simulated traverses (the
 benchmark's, the held-out ones and nine fresh seeds) 7 last images got better and none worse

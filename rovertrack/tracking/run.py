@@ -344,18 +344,22 @@ class _Runner:
 
 
 # The relief correction's dense stereo: points within this many pixels of the answer (the
-# far anchors' template footprints: 6 px at 9 m is 45 px at 1.2 m), and the smallest and
-# largest moves it makes (outside them the answer is left as it is, and the reason says
-# so). Under 0.3 px a move is within the correction's own scatter: with the stereo pair's
-# per-pixel scatter drawn five times (bench/bench_relief.py) the corrected answers moved by
-# ~0.3 px; applied whatever its size, on 29 simulated traverses the correction made 12 last
-# images better and 11 worse, from 0.3 px 6 better and none worse. The largest move those 29
-# traverses called for was 4.6 px (seed22, 4.9 -> 0.3 px; every move over 0.9 px made its
-# image better): 8 px, about 8 mm at 1.2 m, is beyond any relief offset seen and is there to
-# refuse a correction measured on another surface.
+# far anchors' template footprints: 6 px at 9 m is 45 px at 1.2 m), the smallest move it
+# makes and the largest offset on the rock it believes (outside them the answer is left as
+# it is, and the reason says so).
+# * Under 0.3 px a move is within the correction's own scatter: with the stereo pair's
+#   per-pixel scatter drawn five times (bench/bench_relief.py) the corrected answers moved by
+#   ~0.3 px; applied whatever its size, on 29 simulated traverses the correction made 12 last
+#   images better and 11 worse, from 0.3 px 6 better and none worse.
+# * Over 10 mm it is refused: the relief a chain leaves is a few millimetres (at most 5.4 mm
+#   on those 29 traverses, seed22's, which took its last image from 4.9 to 0.3 px), while a
+#   correction measured on another surface, or from a chain of very few far-apart links, can
+#   claim centimetres (31 mm on a 512x512 traverse with 1 m steps, which would have moved a
+#   0.6 px answer 7 px off). A cap in pixels cannot tell the two apart: 3 px refused seed22's
+#   right 4.6 px move, 8 px let that wrong 7 px one through.
 _RELIEF_REACH_PX = 60
 _RELIEF_MIN_MOVE_PX = 0.3
-_RELIEF_MAX_MOVE_PX = 8.0
+_RELIEF_MAX_OFFSET_M = 0.010
 
 
 def _join(*notes: str) -> str:
@@ -613,7 +617,7 @@ def _relief_corrected(
     got = link_offset_sum(centres, focal, ends, points, X, half_px=p.lk_fine_half_px)
     shift = np.asarray(model.project(np.stack([X - got.offset, X])), dtype=np.float64)
     move = shift[0] - shift[1]
-    if not np.all(np.isfinite(move)) or float(np.hypot(*move)) > _RELIEF_MAX_MOVE_PX:
+    if not np.all(np.isfinite(move)) or float(np.linalg.norm(got.offset)) > _RELIEF_MAX_OFFSET_M:
         return done("relief_uncorrected:too_large")
     if float(np.hypot(*move)) < _RELIEF_MIN_MOVE_PX:
         return done("relief_uncorrected:within_noise")

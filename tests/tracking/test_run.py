@@ -333,7 +333,8 @@ def test_relief_correction_moves_only_close_answers(
     clear: Traverse, clear_results: list[TrackResult]
 ) -> None:
     """Near the rock (relief_correction_max_range_m) the answer may be moved by the offsets
-    the links' relief left (0.3-8 px), always said in the reason; nothing else changes."""
+    the links' relief left (0.3 px or more, at most 10 mm on the rock), always said in the
+    reason; nothing else changes."""
     off = track_traverse(clear, params=PARAMS.updated({"relief_correction_max_range_m": 0}, "t"))
     assert len(off) == len(clear_results)
     noted = 0
@@ -349,7 +350,12 @@ def test_relief_correction_moves_only_close_answers(
             assert np.linalg.norm(clear.target_world - C) < 1.6  # the estimate says < 1.5 m
         move = float(np.hypot(*(a.pixel - b.pixel))) if a.status != "lost" else 0.0
         if notes == ["relief_corrected"]:
-            assert 0.3 <= move <= 8.0, (a.frame, move)
+            model = clear.camera_model(clear.capture(a.frame, a.camera), "world")
+            centre = model.unproject([(model.width - 1) / 2, (model.height - 1) / 2])[0]
+            assert clear.target_world is not None
+            r = float(np.linalg.norm(clear.target_world - centre))
+            px_per_m = run_module._focal_towards(model, clear.target_world) / r
+            assert 0.3 <= move <= 1.1 * 0.010 * px_per_m, (a.frame, move)
         else:
             assert move == 0.0, (a.frame, a.reason, move)
     assert noted >= 1
@@ -363,21 +369,24 @@ def test_relief_corrected_answer_moves_the_3d_target(
     from rovertrack.tracking import relief_correction
     from rovertrack.tracking.relief_correction import LinkSum
 
-    offsets: list[tuple[np.ndarray, np.ndarray]] = []  # (the answer's point, the offset)
+    # per run: (the answer's point, the offset) of each correction
+    offsets: dict[float, list[tuple[np.ndarray, np.ndarray]]] = {}
 
     def run(size_m: float) -> list[TrackResult]:
         def fake(centres: Any, focal: Any, ends: Any, points: Any, X: Any, **_: Any) -> LinkSum:
             side = np.cross(np.asarray(X) - np.asarray(ends)[-1], [0.0, 0.0, 1.0])
-            offsets.append((np.asarray(X), size_m * side / np.linalg.norm(side)))
-            return LinkSum(offsets[-1][1], 1, len(centres))
+            offsets.setdefault(size_m, []).append(
+                (np.asarray(X), size_m * side / np.linalg.norm(side))
+            )
+            return LinkSum(offsets[size_m][-1][1], 1, len(centres))
 
         monkeypatch.setattr(relief_correction, "link_offset_sum", fake)
         return track_traverse(clear, params=PARAMS)
 
-    still, moved = run(0.0), run(0.008)  # 8 mm across the line of sight
+    still, moved, refused = run(0.0), run(0.008), run(0.02)  # mm across the line of sight
     assert any("relief_corrected" in r.reason.split("+") for r in moved)
     assert not any("relief_corrected" in r.reason for r in still)
-    X, d = offsets[-1]  # the last mast image's, where the handoff starts
+    X, d = offsets[0.008][-1]  # the last mast image's, where the handoff starts
     first = {r.camera: r for r in reversed(moved) if r.camera.startswith("hazcam")}
     first_still = {r.camera: r for r in reversed(still) if r.camera.startswith("hazcam")}
     assert first and first.keys() == first_still.keys()
@@ -387,3 +396,10 @@ def test_relief_corrected_answer_moves_the_3d_target(
         want = float(np.hypot(*(expected[0] - expected[1])))
         got = float(np.hypot(*(r.pixel - first_still[cam].pixel)))
         assert want > 1.0 and abs(got - want) < 0.3 * want, (cam, got, want)
+    # 20 mm is more than a chain's relief leaves: refused, said, and nothing moves
+    noted = [r for r in refused if "relief_" in r.reason]
+    assert noted and all("relief_uncorrected:too_large" in r.reason for r in noted)
+    for a, b in zip(refused, still, strict=True):
+        assert (a.status, a.frame) == (b.status, b.frame)
+        if a.ok:
+            np.testing.assert_allclose(a.pixel, b.pixel, atol=1e-9)
