@@ -4,9 +4,12 @@ Every tracker (ours and the baselines) returns one :class:`TrackResult` per imag
 stream. The status says how far the answer can be trusted:
 
 * ``"tracked"``: every stage that ran succeeded (``reason`` may still carry a note:
-  ``"reacquired"`` after a lost image, ``"reanchored"`` when new templates were cut,
-  ``"designated"`` for the designation image itself, ``"handoff_projection"`` for the first
-  image of a body camera);
+  ``"reacquired"`` after a lost image, ``"reanchored"`` when new templates were cut
+  (``"ncc_reanchored"``: only the coarse search's), ``"designated"`` for the designation image
+  itself, ``"handoff_image"`` for the first image of a body camera, ``"relief_corrected"``
+  when the runner moved a close mast answer by the offsets its template chain's relief left
+  on the rock, ``"relief_uncorrected:WHY"`` when it measured no such move (``within_noise``,
+  ``too_large``, ``no_surface``, ``no_stereo``, ...);
 * ``"fallback"``: an answer is given but a stage failed, e.g. Lucas-Kanade hit its step limit and
   the NCC pixel is kept (``reason="step_limit"``), or the 3D check rejected the match and the
   prediction is kept (``reason="check_3d_failed"``);
