@@ -221,29 +221,29 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
             "| " + " | ".join(cells) + " |",
         ]
     groups = [("demo + 10 seeds", list(_traverses.SEEDS)), ("held out", held), ("more", more)]
-    finals = {
-        j["traverse"]: j["summary"]["final_mast_error_px"]
-        for j in jobs
-        if j["method"] == "rovertrack"
-    }
-    rows = [(g, [n for n in ns if n in finals]) for g, ns in groups]
+    summaries = {j["traverse"]: j["summary"] for j in jobs if j["method"] == "rovertrack"}
+    rows = [(g, [n for n in ns if n in summaries]) for g, ns in groups]
     rows = [(g, ns) for g, ns in rows if ns]
-    if rows:
+    for what, title, value in (
+        ("last mast image", "last mast image", lambda s: s["final_mast_error_px"]),
+        ("body median", "body cameras' median error", lambda s: s["body"]["median"]),
+    ):
+        if not rows:
+            break
+        per = {n: float(value(summaries[n])) for _, ns in rows for n in ns}
         total = sum(len(ns) for _, ns in rows)
-        under = sum(1 for _, ns in rows for n in ns if finals[n] < 1.0)
+        under = sum(1 for v in per.values() if v < 1.0)
         lines += [
             "",
-            f"rovertrack's last mast image per traverse (px; lost: no answer): under 1 px on "
-            f"{under} of {total}.",
+            f"rovertrack's {title} per traverse (px; -: no answer): under 1 px on {under} of "
+            f"{total}.",
             "",
-            "| traverses | last mast image (px) | under 1 px |",
+            f"| traverses | {what} (px) | under 1 px |",
             "|---|---|---:|",
         ]
         for g, ns in rows:
-            listed = ", ".join(
-                f"{n} {_fmt(finals[n])}" if math.isfinite(finals[n]) else f"{n} lost" for n in ns
-            )
-            k = sum(1 for n in ns if finals[n] < 1.0)
+            listed = ", ".join(f"{n} {_fmt(per[n])}" for n in ns)
+            k = sum(1 for n in ns if per[n] < 1.0)
             lines.append(f"| {g} | {listed} | {k} of {len(ns)} |")
     lines += [
         "",
