@@ -26,6 +26,7 @@ import platform
 import statistics
 import sys
 import time
+from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -83,7 +84,7 @@ def _job(args: tuple[str, str]) -> dict[str, Any]:
         "seconds": time.perf_counter() - t0,
         "relief_ms": [r.timings_ms["relief"] for r in results if "relief" in r.timings_ms],
         "correction": [
-            (r.timings_ms["relief_correction"], "relief_corrected" in r.reason.split("+"))
+            (r.timings_ms["relief_correction"], next(n for n in r.reasons if "relief_" in n))
             for r in results
             if "relief_correction" in r.timings_ms
         ],
@@ -154,6 +155,29 @@ def _accuracy_cells(s: dict[str, Any]) -> list[str]:
     ]
 
 
+def _group_table(
+    title: str, jobs: list[dict[str, Any]], names: list[str], methods: list[str]
+) -> list[str]:
+    """The lines of a group of traverses' table (held out, more seeds): one row per method."""
+    lines = [
+        "",
+        title,
+        "",
+        "| method | answered | mast median | mast p95 | final median / max | body median | "
+        "failures (> 5 px) | flagged | unflagged | lost |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for m in methods:
+        sel = [j for j in jobs if j["method"] == m and j["traverse"] in names]
+        if not sel:
+            continue
+        s = _pooled(sel)
+        cells = [m, *_accuracy_cells(s), str(s["failures"]), str(s["flagged"])]
+        cells += [str(s["unflagged"]), str(s["status"]["lost"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
 def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str:
     lines = [
         f"All methods on the same traverses, one run. Machine: "
@@ -185,41 +209,20 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
         lines.append("| " + " | ".join(cells) + " |")
     held = [n for n in _traverses.HELD_OUT if any(j["traverse"] == n for j in jobs)]
     if held:
-        lines += [
-            "",
+        title = (
             f"**Held out** ({len(held)} traverses no default was chosen on: "
             f"{', '.join(held)}; the sun ones move it 20 deg between stops), our tracker and "
-            "its ablations.",
-            "",
-            "| method | answered | mast median | mast p95 | final median / max | body median | "
-            "failures (> 5 px) | flagged | unflagged | lost |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
-        ]
-        for m in methods:
-            sel = [j for j in jobs if j["method"] == m and j["traverse"] in held]
-            if not sel:
-                continue
-            s = _pooled(sel)
-            cells = [m, *_accuracy_cells(s), str(s["failures"]), str(s["flagged"])]
-            cells += [str(s["unflagged"]), str(s["status"]["lost"])]
-            lines.append("| " + " | ".join(cells) + " |")
+            "its ablations."
+        )
+        lines += _group_table(title, jobs, held, methods)
     more = [n for n in _traverses.MORE if any(j["traverse"] == n for j in jobs)]
     if more and "rovertrack" in methods:
-        sel = [j for j in jobs if j["method"] == "rovertrack" and j["traverse"] in more]
-        s = _pooled(sel)
-        cells = ["rovertrack", *_accuracy_cells(s), str(s["failures"]), str(s["flagged"])]
-        cells += [str(s["unflagged"]), str(s["status"]["lost"])]
-        lines += [
-            "",
+        title = (
             f"**More seeds** ({len(more)} traverses: {', '.join(more)}; made after every default "
             "but one was chosen: seed22 showed the relief correction's former 3 px cap refusing "
-            "a right 4.6 px move; its cap is 10 mm on the rock since), our tracker.",
-            "",
-            "| method | answered | mast median | mast p95 | final median / max | body median | "
-            "failures (> 5 px) | flagged | unflagged | lost |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
-            "| " + " | ".join(cells) + " |",
-        ]
+            "a right 4.6 px move; its cap is 10 mm on the rock since), our tracker."
+        )
+        lines += _group_table(title, jobs, more, ["rovertrack"])
     groups = [("demo + 10 seeds", list(_traverses.SEEDS)), ("held out", held), ("more", more)]
     summaries = {j["traverse"]: j["summary"] for j in jobs if j["method"] == "rovertrack"}
     rows = [(g, [n for n in ns if n in summaries]) for g, ns in groups]
@@ -293,13 +296,14 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
         ]
     correction = [c for j in ours for c in j["correction"]]
     if correction:
-        moved = sum(1 for _, done in correction if done)
+        notes = Counter(note for _, note in correction)
+        said = ", ".join(f"{k} {notes[k]}" for k in sorted(notes))
         lines += [
             "",
             f"The runner's relief correction near the rock (rovertrack.tracking."
             f"relief_correction; mast images closer than relief_correction_max_range_m): "
-            f"{len(correction)} images, {moved} moved (the others' correction was under 0.3 "
-            f"px, within its own scatter), {statistics.median(c for c, _ in correction):.0f} ms "
+            f"{len(correction)} images ({said}; within_noise: under 0.3 px, within its own "
+            f"scatter), {statistics.median(c for c, _ in correction):.0f} ms "
             "median each (SGBM dense stereo around the answer, the links' offsets), its own "
             "stage after the update: not in the time per update.",
         ]

@@ -34,9 +34,9 @@ own scatter) and for an offset of at most 10 mm on the rock (a chain's relief le
 millimetres; centimetres were measured on another surface). On the benchmark's 11
 traverses the last mast image went from 0.69 to 0.50 px (median) and from 9 to 10 of 11 under
 1 px (seed07 3.88 -> 2.95 px, seed08 1.37 -> 0.80 px); on 29 simulated traverses (the
-benchmark's, the held-out ones and nine fresh seeds) 7 last images got better and none worse
-(seed22, a fresh seed, 4.88 -> 0.29 px: a 4.6 px move; docs/benchmarks.md). ~35 ms an image.
-Pure arrays.
+benchmark's, the held-out ones and nine more seeds) 7 last images got better and none worse
+(seed22, one of the more seeds, 4.88 -> 0.29 px: a 4.6 px move; docs/benchmarks.md). ~35 ms
+an image. Pure arrays.
 """
 
 from __future__ import annotations

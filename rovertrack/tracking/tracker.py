@@ -113,9 +113,9 @@ Speed
 Only a crop of each image around the search window (plus the templates' reach) is normalised
 and filtered into a pyramid, never the whole image, and the Lucas-Kanade iterations run
 compiled (:mod:`rovertrack.tracking._lk_jit`). On the benchmark (1024x1024, one core, two jobs
-at a time on this shared two-core machine) an update took 3.9 and 4.4 ms median in the last two
-runs, CSRT 29.7 and 30.5 ms in the same runs; the machine's speed varies by 30-40 % over an
-hour (CSRT took 29-40 ms across runs). Back to back on the same traverses, the compiled
+at a time on this shared two-core machine) an update took 3.0-3.8 ms median over the last five
+runs, CSRT 27.6-28.4 ms in the same runs; the machine's speed varies by 30-40 % over an hour
+(CSRT took 27-40 ms across runs). Back to back on the same traverses, the compiled
 iterations took the median from 6.0 to 3.9 ms (LK 2.5 -> 1.3 ms). The relief under a new fine
 template, at the designation and at re-anchors (~45 % of the updates), adds ~7 ms median to
 those (the centre's stereo match and the per-pixel disparities; the partner image and the
@@ -603,6 +603,7 @@ class Tracker:
             )
             images, masks = crop_both.lk_images, crop_both.masks
             timings["consistent"] = 1e3 * (time.perf_counter() - t)
+            t = time.perf_counter()
         W, zncc, lk_reason = self._refine(
             matched, images, masks, np.hstack([A_pred, ncc_local[:, None]]), moved
         )
