@@ -39,15 +39,17 @@ HELD_OUT: dict[str, list[str]] = {f"seed{k:02d}": [f"seed={k}"] for k in range(1
 MORE: dict[str, list[str]] = {f"seed{k:02d}": [f"seed={k}"] for k in range(17, 26)}
 
 
-def ensure(name: str, *, preset: str = "demo", root: Path = ROOT) -> Path:
+def ensure(name: str, *, preset: str = "demo", root: Path = ROOT, noise_draw: int = 0) -> Path:
     """The traverse of scenario ``name`` (a key of SEEDS, ROBUSTNESS, HELD_OUT or MORE),
-    simulated if needed."""
+    simulated if needed; ``noise_draw`` k > 0 is the same traverse with the k-th other draw of
+    the sensor noise (``<name>-noise<k>``: same field, poses and truth, other image noise)."""
     overrides = {**SEEDS, **ROBUSTNESS, **HELD_OUT, **MORE}[name]
     seeds = [int(o.split("=", 1)[1]) for o in overrides if o.startswith("seed=")]
     rest = [o for o in overrides if not o.startswith("seed=")]
     cfg = load_config(preset, overrides=rest, seed=seeds[0] if seeds else None)
-    cfg = dataclasses.replace(cfg, name=name)
-    path = root / name
+    label = name if noise_draw == 0 else f"{name}-noise{noise_draw}"
+    cfg = dataclasses.replace(cfg, name=label, noise_draw=noise_draw)
+    path = root / label
     if not made_with(path, cfg):
         simulate(cfg, path, overwrite=True)
     return path

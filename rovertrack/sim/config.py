@@ -138,6 +138,10 @@ class SimConfig:
 
     name: str = "sim"
     seed: int = 0
+    #: Which draw of the sensor noise: 0 is the seed's own; another number redraws only the
+    #: image noise, with the field, poses, pointing and truth of the seed unchanged (to tell
+    #: what an error owes to the noise from what it owes to the scene).
+    noise_draw: int = 0
     terrain: TerrainConfig = field(default_factory=TerrainConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
     rover: RoverConfig = field(default_factory=RoverConfig)
@@ -178,6 +182,7 @@ _RANGES: dict[str, tuple[Any, str]] = {
     ),
     "scenario.occluded_stops": (lambda x: all(s >= 1 for s in x), "approach stop indices >= 1"),
     "seed": (lambda x: x >= 0, "an integer >= 0"),
+    "noise_draw": (lambda x: x >= 0, "an integer >= 0"),
 }
 
 PRESETS: dict[str, dict[str, Any]] = {

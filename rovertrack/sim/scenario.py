@@ -285,6 +285,11 @@ def _approach_stops(run: _Run) -> tuple[FloatArray, FloatArray]:
     return stops, yaws
 
 
+#: Top-level parameters added after traverses were first written, with the value that makes what
+#: was written before they existed (a manifest without the key was made with that value).
+_ADDED_KEYS: dict[str, Any] = {"noise_draw": 0}
+
+
 def made_with(path: str | Path, cfg: SimConfig) -> bool:
     """Whether the traverse at ``path`` was simulated with exactly this configuration.
 
@@ -299,7 +304,11 @@ def made_with(path: str | Path, cfg: SimConfig) -> bool:
     except (OSError, yaml.YAMLError):
         return False
     prov = doc.get("provenance") if isinstance(doc, dict) else None
-    return isinstance(prov, dict) and prov.get("parameters") == to_dict(cfg)
+    stored = prov.get("parameters") if isinstance(prov, dict) else None
+    if not isinstance(stored, dict):
+        return False
+    # Keys added since, at the value that reproduces what was made before they existed.
+    return {**_ADDED_KEYS, **stored} == to_dict(cfg)
 
 
 def simulate(

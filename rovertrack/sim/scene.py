@@ -82,10 +82,14 @@ def stream(cfg: SimConfig, which: str) -> np.random.Generator:
     """One of the independent random streams of a traverse, fresh: terrain, target, scenario, noise.
 
     Streams are spawned from the seed, so a change in how one is used (more noise draws, say)
-    leaves the others, and so the terrain, unchanged.
+    leaves the others, and so the terrain, unchanged. A ``noise_draw`` k > 0 replaces the noise
+    stream with the k-th child spawned from it (draw 0 is the stream itself).
     """
     names = ("terrain", "target", "scenario", "noise")
-    return np.random.default_rng(np.random.SeedSequence(cfg.seed).spawn(4)[names.index(which)])
+    seq = np.random.SeedSequence(cfg.seed).spawn(4)[names.index(which)]
+    if which == "noise" and cfg.noise_draw > 0:
+        seq = seq.spawn(cfg.noise_draw)[-1]
+    return np.random.default_rng(seq)
 
 
 def choose_target(scene: Scene, rig: Rig, T_world_from_rover: FloatArray) -> FloatArray:

@@ -99,6 +99,44 @@ def test_same_seed_same_bytes(tmp_path: Path) -> None:
     assert not mismatch and not errors
 
 
+def test_noise_draw_redraws_only_the_image_noise(tmp_path: Path) -> None:
+    import cv2
+    import yaml
+
+    from rovertrack.sim.scenario import made_with
+
+    over = ["scenario.target_range_m=3", "scenario.base_placement_moves=1"]
+    cfg0 = load_config("small", seed=11, overrides=over)
+    cfg1 = load_config("small", seed=11, overrides=[*over, "noise_draw=1"])
+    a, b = tmp_path / "a", tmp_path / "b"
+    simulate(cfg0, a)
+    simulate(cfg1, b)
+    assert made_with(a, cfg0) and not made_with(a, cfg1) and made_with(b, cfg1)
+    # The scene, poses, pointing and truth are the seed's: captures.csv and the range maps are
+    # byte for byte the same, the images differ by sensor noise only.
+    assert (a / "captures.csv").read_bytes() == (b / "captures.csv").read_bytes()
+    depths = sorted(p.relative_to(a) for p in (a / "depth").rglob("*") if p.is_file())
+    assert depths and all((a / d).read_bytes() == (b / d).read_bytes() for d in depths)
+    images = sorted(p.relative_to(a) for p in (a / "images").rglob("*.png"))
+    assert images
+    for rel in images:
+        ia = cv2.imread(str(a / rel), cv2.IMREAD_UNCHANGED)
+        ib = cv2.imread(str(b / rel), cv2.IMREAD_UNCHANGED)
+        assert ia is not None and ib is not None, rel
+        diff = ia.astype(float) - ib.astype(float)
+        assert np.any(diff != 0), rel
+        # Independent draws of shot and read noise: the difference is zero-mean noise whose
+        # spread is sqrt(2) that of one image's (~20 DN of shot noise at ~1700 DN, 4 e-/DN):
+        # ~26 DN here.
+        assert abs(float(np.mean(diff))) < 0.5, rel
+        assert 15.0 < float(np.std(diff)) < 40.0, rel
+    # A manifest written before the key existed (no noise_draw) was made with draw 0.
+    doc = yaml.safe_load((a / "traverse.yaml").read_text(encoding="utf-8"))
+    del doc["provenance"]["parameters"]["noise_draw"]
+    (a / "traverse.yaml").write_text(yaml.safe_dump(doc), encoding="utf-8")
+    assert made_with(a, cfg0) and not made_with(a, cfg1)
+
+
 def test_walled_in_rover_is_a_clear_error(tmp_path: Path) -> None:
     cfg = load_config(
         "small", overrides=["terrain.rock_abundance=0.35", "scenario.rover_half_width_m=3.0"]
