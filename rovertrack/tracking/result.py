@@ -5,7 +5,9 @@ stream. The status says how far the answer can be trusted:
 
 * ``"tracked"``: every stage that ran succeeded (``reason`` may still carry a note:
   ``"reacquired"`` after a lost image, ``"reanchored"`` when new templates were cut
-  (``"ncc_reanchored"``: only the coarse search's), ``"designated"`` for the designation image
+  (``"ncc_reanchored"``: only the coarse search's; ``"reanchored_previous"``: cut at the last
+  tracked image after a second miss in a row, and this image matched from there, the failed
+  attempt's time in ``timings_ms["first_try"]``), ``"designated"`` for the designation image
   itself, ``"handoff_image"`` for the first image of a body camera, ``"relief_corrected"``
   when the runner moved a close mast answer by the offsets its template chain's relief left
   on the rock, ``"relief_uncorrected:WHY"`` when it measured no such move (``within_noise``,

@@ -497,8 +497,10 @@ def iter_track_traverse(
     started = {des.camera}
     last_model = {des.camera: tr.camera_model(cap0, "world")}
     last_range = {des.camera: run.range_to_target(last_model[des.camera])}
-    # The designation camera's anchors (their world models), for the relief correction.
+    # The designation camera's anchors (their world models), for the relief correction, and
+    # the model of its last tracked image (where a retry re-anchors: "reanchored_previous").
     anchors = [last_model[des.camera]]
+    last_tracked_model = last_model[des.camera]
     for cap in later:
         cam = cap.camera
         image, problem = _read_image(tr, cap)
@@ -548,14 +550,20 @@ def iter_track_traverse(
         res = dataclasses.replace(
             res, predicted_cov=pred.cov_px, timings_ms={**res.timings_ms, "predict": t_pred}
         )
+        lk_tracked = res.status == "tracked"
         if res.ok:
             res = run.check(res, cap, pred, getattr(tracker, "reject_last", None), image)
         if isinstance(tracker, Tracker) and cam == des.camera:
+            notes = res.reason.split("+")
+            if "reanchored_previous" in notes:
+                anchors.append(last_tracked_model)
             limit = params.relief_correction_max_range_m
             if res.status == "tracked" and 0 < rng <= limit:
                 res = _relief_corrected(run, res, cap, image, anchors, model, rng)
-            if "reanchored" in res.reason.split("+"):
+            if "reanchored" in notes:
                 anchors.append(model)
+            if lk_tracked and res.reason != "check_3d_failed":  # as the tracker counts it
+                last_tracked_model = model
         timings = dict(res.timings_ms)
         timings["total"] = timings.get("total", 0.0) + t_pred + timings.get("check_3d", 0.0)
         yield dataclasses.replace(res, timings_ms=timings)

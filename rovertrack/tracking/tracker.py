@@ -73,29 +73,52 @@ After a fallback (NCC pixel only) the templates are never re-cut: the warp keeps
 prediction and the next images are matched against the same templates. Re-anchoring at the
 less accurate NCC pixel would carry its error into every later image, reported as "tracked"
 (on the benchmark's seed 5 such a re-anchor made a 10 px fallback error into 90 px of
-"tracked" answers). Each re-anchor at a tracked pixel keeps the error of that image: on the
-simulated approaches, matching a template cut at the true pixel into the next image (with the
-true warp) ends 0.1-1 px m off (px times range) per stop, with the same sign at every stop
-for one rock (its relief within the template, whose parallax no affine warp follows; it grows
-with the template's size), so ~10 re-anchors over a 10 m approach left the last images
-1.5-3 px off. The fine stage's small template, matched through the relief measured under it
+"tracked" answers).
+
+4. *retry*: when, for the second image in a row, the templates do not match (Lucas-Kanade
+   fails, or the coarse NCC), and they were cut before the last tracked image, they are cut
+   again at that image, at its TRACKED pixel (never at an NCC answer), and the image is tried
+   once more from there (the warp predicted since that image); the result's reason starts
+   with ``"reanchored_previous"`` and its ``first_try`` timing is the failed attempt's. A
+   retry that does not track leaves the templates as they were, and the next retry waits for
+   a new tracked image; an image tracked by a retry is never where a later retry re-anchors
+   (one such link at most, never a frame-to-frame chain: on the moving-sun held-out traverse
+   sun03, chained retries walked 7 px off, all "tracked"). The first failure alone is reported as
+   ever, because the next image often matches the old templates again (on the benchmark's
+   seed02 and seed25 a retry at the first failure re-anchored at a far image and ended 0.3-0.9
+   px worse). Why: a template whose patch straddles a rock's rim, with another rock behind
+   it, stops matching the original templates well before ``reanchor_scale``; on seed05 under
+   four other draws of the sensor noise (``bench/bench_noise_draws.py``) the target was then
+   lost from the third stop to the end of the approach (76 images), and with the retry every
+   image is tracked (the last mast image 0.37-1.54 px off).
+
+Each re-anchor at a tracked pixel keeps the error of that image: on the simulated approaches,
+matching a template cut at the true pixel into the next image (with the true warp) ends 0.1-1
+px m off (px times range) per stop, with the same sign at every stop for one rock (its relief
+within the template, whose parallax no affine warp follows; it grows with the template's size),
+so ~10 re-anchors over a 10 m approach left the last images 1.5-3 px off. The fine stage's
+small template, matched through the relief measured under it
 (:mod:`rovertrack.tracking.relief`), leaves 0.8 px (median), and averaged with its backward
 match 0.7 px (see docs/benchmarks.md). With the true range maps instead of the stereo relief
 the forward match alone would leave 0.4 px. What is left is mostly set far away: on seed07 the
-answer sits 2.2 mm from the target on the rock by the fourth stop (0.15 px at 7.3 m, where
-the rock's face is seen 61 deg from its normal) and 3.7 mm at the end, where that offset, seen
+answer sits 2.2 mm from the target on the rock by the fourth stop (0.15 px at 7.3 m, where the
+rock's face is seen 61 deg from its normal) and 3.7 mm at the end, where that offset, seen
 head-on from 1.2 m, is 3.9 px (rovertrack.evaluation.metrics.surface_offset). The cause is the
 target's own relief (bench/bench_relief.py, with the simulator's range maps in place of the
-stereo relief). The fine template follows the smooth (quadratic) surface under it, and the
-target point is a few millimetres off that surface along the line of sight, which turns by
-64-74 deg from the designation to the last mast image. With the centre's own range (and a 19x19
-fine template) the last image is under 1 px on 10 of 11 traverses, but that relief (0.005-0.03
-px of disparity beyond 4 m) is far below what the stereo pair resolves there (0.1-0.2 px per
-pixel). Near the rock it is millimetres, which the stereo pair does resolve: the runner undoes,
-in the images closer than ``relief_correction_max_range_m``, the offsets the links left,
-measured from their dense stereo (:mod:`rovertrack.tracking.relief_correction`), and moves
-the 3D target with the answer, so that the hazard cameras' handoff starts from it. A new fine
-template is cut (and its relief measured) with every re-anchor.
+stereo relief), and how well the stereo pair measures it far away: over eight draws of the
+sensor noise on seed07 (same scene), the last mast image ends 0.26-7.3 px off (median 2.4) with
+the stereo relief, 1.3-2.2 px with the true relief reduced to the quadratic the fine stage
+fits, and 0.25-0.57 px with the true relief at every pixel. The fine template follows the
+smooth (quadratic) surface under it, and the target point is a few millimetres off that surface
+along the line of sight, which turns by 64-74 deg from the designation to the last mast image.
+With the centre's own range (and a 19x19 fine template) the last image is under 1 px on 10 of
+11 traverses, but that relief (0.005-0.03 px of disparity beyond 4 m) is far below what the
+stereo pair resolves there (0.1-0.2 px per pixel). Near the rock it is millimetres, which the
+stereo pair does resolve: the runner undoes, in the images closer than
+``relief_correction_max_range_m``, the offsets the links left, measured from their dense stereo
+(:mod:`rovertrack.tracking.relief_correction`), and moves the 3D target with the answer, so
+that the hazard cameras' handoff starts from it. A new fine template is cut (and its relief
+measured) with every re-anchor.
 
 Template sizes
 --------------
@@ -264,6 +287,18 @@ class _State:
         return dataclasses.replace(self, A=A, lost=lost, zncc_ref=ref)
 
 
+@dataclass(frozen=True, eq=False)
+class _LastTracked:
+    """The last image tracked against templates cut before it: where a retry re-anchors."""
+
+    image: NDArray[np.float32]
+    mask: NDArray[np.bool_] | None
+    pixel: FloatArray
+    A: FloatArray  # the warp's linear part there (from the templates' anchor)
+    geometry: ViewGeometry | None
+    retried: bool = False  # tracked by a retry itself: no retry re-anchors there
+
+
 class Tracker:
     """Track one target in one camera stream (see the module docstring).
 
@@ -303,6 +338,10 @@ class Tracker:
         self.method_name = str(method_name)
         self._state: _State | None = None
         self._saved: _State | None = None
+        self._last: _LastTracked | None = None
+        self._saved_last: _LastTracked | None = None
+        # Whether the previous image was not tracked (fallback, lost or rejected).
+        self._missed = False
 
     # ------------------------------------------------------------------ state
     @property
@@ -351,6 +390,8 @@ class Tracker:
         fine = fine_stage.cut(anchor.small, q, self._relief_source(geometry), anchor=anchor)
         self._state = _State(anchor, np.eye(2), lost=False, fine=fine)
         self._saved = None
+        self._last = self._saved_last = None
+        self._missed = False
 
     def reanchor(
         self,
@@ -375,6 +416,8 @@ class Tracker:
         if self._saved is not None:
             self._state = self._saved.moved(self._saved.A, lost=True)
             self._saved = None
+            self._last = self._saved_last
+            self._missed = True
 
     def _out_of_scale(self, A: FloatArray, bound: float | None = None) -> bool:
         """Whether a singular value of ``A`` leaves ``[1 / bound, bound]`` (reanchor_scale)."""
@@ -504,11 +547,74 @@ class Tracker:
         if not (math.isfinite(s) and s > 0):
             msg = f"expected_scale: expected a finite positive ratio, got {expected_scale!r}"
             raise ShapeError(msg)
+        before, last, missed = self._state, self._last, self._missed
+        self._saved_last = last
+        res = self._update(image, prediction, frame, camera, mask, s, expected_warp, geometry)
+        self._missed = res.status != "tracked"
+        failed = res.status == "fallback" or (
+            res.status == "lost" and res.reason not in ("not_visible", "outside_image")
+        )
+        if not failed or not missed or last is None or last.retried:
+            return res
+        # Re-anchor rule 4: the second image in a row that templates older than the last
+        # tracked image did not match (NCC or Lucas-Kanade); they are cut again there (at its
+        # tracked pixel) and this image is tried once more.
+        retry = self._retry_state(last)
+        state_after_first = self._state
+        self._state = retry.moved(
+            self._predicted_A(before, expected_warp, s) @ np.linalg.inv(last.A), lost=False
+        )
+        again = self._update(image, prediction, frame, camera, mask, 1.0, None, geometry)
+        self._saved = before  # a rejected answer undoes the retry too
+        if again.status != "tracked":
+            # Tried once from that image: the templates stay, the next retry waits for a new
+            # tracked image.
+            self._state, self._last = state_after_first, None
+            return res
+        self._missed = False
+        if self._last is not None and self._last is not last:
+            # Tracked by the retry: a later retry does not re-anchor on it (one unverified link
+            # at most, never a frame-to-frame chain).
+            self._last = dataclasses.replace(self._last, retried=True)
+        first_ms = float(res.timings_ms.get("total", 0.0))
+        timings = {**again.timings_ms, "first_try": first_ms}
+        timings["total"] = timings.get("total", 0.0) + first_ms
+        reason = "+".join(n for n in ("reanchored_previous", again.reason) if n)
+        return dataclasses.replace(again, reason=reason, timings_ms=timings)
+
+    def _retry_state(self, last: _LastTracked) -> _State:
+        """Templates cut at the last tracked image."""
+        anchor = cut_anchor(last.image, last.mask, last.pixel.copy(), self.params)
+        fine = fine_stage.cut(anchor.small, last.pixel, last.geometry, anchor=anchor)
+        return _State(anchor, np.eye(2), lost=False, fine=fine)
+
+    @staticmethod
+    def _predicted_A(state: _State, expected_warp: ArrayLike | None, s: float) -> FloatArray:
+        """The warp's predicted linear part, as :meth:`_update` makes it."""
+        if expected_warp is not None:
+            E = np.asarray(expected_warp, dtype=np.float64)
+            if E.shape == (2, 2) and np.all(np.isfinite(E)) and float(np.linalg.det(E)) > 0:
+                return np.asarray(E @ state.A, dtype=np.float64)
+        return np.asarray(state.A * s, dtype=np.float64)
+
+    def _update(
+        self,
+        image: NDArray[Any],
+        prediction: Prediction,
+        frame: int,
+        camera: str,
+        mask: NDArray[np.bool_] | None,
+        s: float,
+        expected_warp: ArrayLike | None,
+        geometry: ViewGeometry | None,
+    ) -> TrackResult:
+        """One attempt of :meth:`update` with the present templates."""
         from rovertrack.tracking.ncc import ncc_search
         from rovertrack.tracking.pyramid import from_level, to_level
 
         t0 = time.perf_counter()
         p, state = self.params, self._state
+        assert state is not None  # update() checked
         self._saved = state
         A_pred = state.A * s
         if expected_warp is not None:
@@ -631,11 +737,15 @@ class Tracker:
         A_new = W[:, :2].copy()
         ref = zncc if math.isnan(state.zncc_ref) else state.zncc_ref
         faded = zncc < ref - p.reanchor_zncc_drop or zncc < p.reanchor_min_zncc
+        # The last image tracked against older templates, where a retry would re-anchor
+        # (none when the templates are cut here).
+        self._last = _LastTracked(img, m, W[:, 2].copy(), A_new, geometry)
         if self._out_of_scale(A_new) or faded:
             anchor = cut_anchor(img, m, W[:, 2].copy(), p)
             fine = fine_stage.cut(anchor.small, W[:, 2], geometry, timings, anchor=anchor)
             new = _State(anchor, np.eye(2), lost=False, fine=fine)
             notes.append("reanchored")
+            self._last = None
         elif match.score < p.reanchor_min_ncc:
             # Only the coarse search's template is re-cut (from this image's crop, normalised
             # at the present scale): its drift cannot reach the answer, which Lucas-Kanade

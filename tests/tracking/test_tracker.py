@@ -349,3 +349,75 @@ def test_a_noisy_target_is_not_recut_at_every_image_but_a_change_is(
     assert r.status == "tracked", r.reason
     assert r.lk_zncc < scores[0] - p.reanchor_zncc_drop
     assert "reanchored" in r.reasons
+
+
+# ------------------------------------------------------------ re-anchor rule 4 (retry)
+# The target moves by translations only; its texture turns by a fraction a towards another:
+# against templates cut at a0, an image at a1 refines with a ZNCC of 0.93 (0 -> 0.2), 0.86
+# (0.2 -> 0.5), 0.93 (0.5 -> 0.75) and does not match (0 -> 0.5, 0.2 -> 0.75: the coarse NCC
+# under its threshold, or the step limit).
+RETRY_TARGETS = ((160.0, 160.0), (183.4, 142.2), (169.2, 163.9), (150.6, 178.3),
+                 (175.1, 160.5), (165.3, 150.8))  # fmt: skip
+
+
+def _turned(base: NDArray[np.float32], other: NDArray[np.float32], k: int, a: float) -> NDArray:
+    M = np.hstack([np.eye(2), (np.asarray(RETRY_TARGETS[k]) - P0)[:, None]])
+
+    def moved(img: NDArray[np.float32]) -> NDArray[np.float32]:
+        flags, border = cv2.INTER_CUBIC, cv2.BORDER_REFLECT
+        return np.asarray(cv2.warpAffine(img, M, (SIZE, SIZE), flags=flags, borderMode=border))
+
+    return np.asarray((1.0 - a) * moved(base) + a * moved(other), dtype=np.float32)
+
+
+def _retry_run(base: NDArray[np.float32], turns: tuple[float, ...]) -> tuple[Tracker, list]:
+    other = texture(np.random.default_rng(99))
+    # A refinement under ZNCC 0.8 fails (lk_low_zncc); no re-anchor on appearance.
+    t = Tracker(TrackerParams(lk_min_zncc=0.8, reanchor_min_zncc=0.0, reanchor_zncc_drop=2.0))
+    t.start(base, P0)
+    out = []
+    for k, a in enumerate(turns, start=1):
+        pred = Prediction(
+            "ok",
+            "",
+            np.asarray(RETRY_TARGETS[k]) + np.array([10.0, -8.0]),
+            np.diag([144.0, 144.0]),
+            "cam",
+        )
+        out.append(t.update(_turned(base, other, k, a), pred, frame=k, camera="cam"))
+    return t, out
+
+
+def test_second_failure_in_a_row_retries_from_the_last_tracked_image(
+    base: NDArray[np.float32],
+) -> None:
+    t, (r1, r2, r3) = _retry_run(base, (0.2, 0.5, 0.5))
+    assert r1.status == "tracked" and "reanchored" not in r1.reasons, r1.reason
+    # The first failure is reported as ever (no retry: the next image may match again).
+    assert r2.status != "tracked" and "reanchored_previous" not in r2.reasons, r2.reason
+    # The second: templates cut again at frame 1, where it was tracked, and frame 3 matched.
+    assert r3.status == "tracked" and r3.reasons[0] == "reanchored_previous", r3.reason
+    assert float(np.hypot(*(r3.pixel - RETRY_TARGETS[3]))) < 0.5  # px (the turned texture)
+    assert np.allclose(t.anchor_pixel, r1.pixel)
+    assert r3.timings_ms["total"] >= r3.timings_ms["first_try"] > 0
+
+
+def test_without_a_tracked_image_there_is_no_retry(base: NDArray[np.float32]) -> None:
+    # The same sequence, but frame 1 already too far gone to be tracked.
+    _, rs = _retry_run(base, (0.5, 0.5, 0.5))
+    assert all(r.status != "tracked" for r in rs), [r.reason for r in rs]
+    assert not any("reanchored_previous" in r.reasons for r in rs)
+
+
+def test_a_retry_is_undone_by_reject_last_and_never_chained(base: NDArray[np.float32]) -> None:
+    t, (r1, _, r3) = _retry_run(base, (0.2, 0.5, 0.5))
+    assert r3.reasons[0] == "reanchored_previous"
+    t.reject_last()  # e.g. the 3D check refused frame 3's answer
+    assert np.allclose(t.anchor_pixel, P0)  # the original templates are back
+    # An image tracked by a retry is not where a later retry re-anchors (frames 4-5 would
+    # match from frame 3's texture, not from frame 1's): they stay untracked.
+    t2, rs = _retry_run(base, (0.2, 0.5, 0.5, 0.75, 0.75))
+    assert rs[2].reasons[0] == "reanchored_previous"
+    assert all(r.status != "tracked" for r in rs[3:]), [r.reason for r in rs[3:]]
+    assert not any("reanchored_previous" in r.reasons for r in rs[3:])
+    assert np.allclose(t2.anchor_pixel, r1.pixel)
