@@ -590,10 +590,14 @@ class Tracker:
 
     @staticmethod
     def _predicted_A(state: _State, expected_warp: ArrayLike | None, s: float) -> FloatArray:
-        """The warp's predicted linear part, as :meth:`_update` makes it."""
+        """The warp's predicted linear part: the expected change (when finite, with a positive
+        determinant) or else the scale ``s``, times the present warp's."""
         if expected_warp is not None:
             E = np.asarray(expected_warp, dtype=np.float64)
-            if E.shape == (2, 2) and np.all(np.isfinite(E)) and float(np.linalg.det(E)) > 0:
+            if E.shape != (2, 2):
+                msg = f"expected_warp: expected a (2, 2) linear map, got shape {E.shape}"
+                raise ShapeError(msg)
+            if np.all(np.isfinite(E)) and float(np.linalg.det(E)) > 0:
                 return np.asarray(E @ state.A, dtype=np.float64)
         return np.asarray(state.A * s, dtype=np.float64)
 
@@ -616,14 +620,7 @@ class Tracker:
         p, state = self.params, self._state
         assert state is not None  # update() checked
         self._saved = state
-        A_pred = state.A * s
-        if expected_warp is not None:
-            E = np.asarray(expected_warp, dtype=np.float64)
-            if E.shape != (2, 2):
-                msg = f"expected_warp: expected a (2, 2) linear map, got shape {E.shape}"
-                raise ShapeError(msg)
-            if np.all(np.isfinite(E)) and float(np.linalg.det(E)) > 0:
-                A_pred = E @ state.A
+        A_pred = self._predicted_A(state, expected_warp, s)
         geometry = self._relief_source(geometry)
         moved = fine_stage.motion(state.fine, geometry)
         # The patch's own linear map (its relief and the view's change): the first guess when
