@@ -28,7 +28,7 @@ except ImportError:  # pragma: no cover - numba is a dependency; this keeps the 
     numba = None  # type: ignore[assignment]
     AVAILABLE = False
 
-__all__ = ["AVAILABLE", "compose_inverse", "corner_move", "evaluate", "level_loop"]
+__all__ = ["AVAILABLE", "compose_inverse", "corner_move", "evaluate", "level_arrays", "level_loop"]
 
 # Status codes of level_loop (lk.py turns them into its statuses).
 OK, OUTSIDE, SINGULAR, DIVERGED, DEGENERATE = 0, 1, 2, 3, 4
@@ -242,3 +242,72 @@ def evaluate(img, mask, has_mask, grid, values, valid, offsets, has_offsets, w):
             r = (float(warped[i]) - mw) - k * (values[i] - mt)
             rr += r * r
     return math.sqrt(rr / cnt), zncc
+
+
+@_jit
+def level_arrays(img, mask, base_u, base_v, cu, cv, half):  # type: ignore[no-untyped-def]
+    """The arrays of one template level, as ``lk_template._prepare_level`` makes them.
+
+    The ``(2 half + 1)^2`` pixels around ``(base_u, base_v)`` (the pixel nearest the centre
+    ``(cu, cv)``): their values, offsets from the centre (float32), validity (the pixel and
+    its four neighbours inside the image and valid), the steepest-descent images (central
+    differences; zero where invalid), the normal matrix over the valid pixels, the valid
+    gradients' second moments (gx gx, gx gy, gy gy) and the number of valid pixels.
+    """
+    H, W = img.shape
+    n = 2 * half + 1
+    count = n * n
+    values = np.empty(count)
+    grid_u = np.empty(count, dtype=np.float32)
+    grid_v = np.empty(count, dtype=np.float32)
+    valid = np.zeros(count, dtype=np.bool_)
+    sd = np.zeros((count, 8))
+    hessian = np.zeros((8, 8))
+    x = np.empty(8)
+    sxx = sxy = syy = 0.0
+    n_valid = 0
+    fu, fv = base_u - cu, base_v - cv
+
+    def inside(r, c):  # type: ignore[no-untyped-def]
+        return 0 <= r < H and 0 <= c < W and mask[r, c]
+
+    def at(r, c):  # type: ignore[no-untyped-def]
+        return np.float64(img[min(max(r, 0), H - 1), min(max(c, 0), W - 1)])
+
+    k = 0
+    for a in range(-half, half + 1):
+        r = base_v + a
+        for b in range(-half, half + 1):
+            c = base_u + b
+            xs = b + fu
+            ys = a + fv
+            grid_u[k] = xs
+            grid_v[k] = ys
+            val = at(r, c)
+            values[k] = val
+            ok = (
+                inside(r, c)
+                and inside(r, c + 1)
+                and inside(r, c - 1)
+                and inside(r + 1, c)
+                and inside(r - 1, c)
+            )
+            if ok:
+                gx = 0.5 * (at(r, c + 1) - at(r, c - 1))
+                gy = 0.5 * (at(r + 1, c) - at(r - 1, c))
+                x[0], x[1], x[2], x[3] = gx * xs, gx * ys, gy * xs, gy * ys
+                x[4], x[5], x[6], x[7] = gx, gy, val, 1.0
+                for i in range(8):
+                    sd[k, i] = x[i]
+                    for j in range(i, 8):
+                        hessian[i, j] += x[i] * x[j]
+                sxx += gx * gx
+                sxy += gx * gy
+                syy += gy * gy
+                valid[k] = True
+                n_valid += 1
+            k += 1
+    for i in range(8):
+        for j in range(i):
+            hessian[i, j] = hessian[j, i]
+    return values, grid_u, grid_v, valid, sd, hessian, sxx, sxy, syy, n_valid

@@ -161,6 +161,17 @@ def _prepare_level(
     (the paper's "two pixel difference"); a pixel is valid when it and its four neighbours
     are inside the image and valid.
     """
+    from rovertrack.tracking import _lk_jit
+
+    if _lk_jit.AVAILABLE:
+        return _prepare_level_compiled(img, mask, c_k, half)
+    return _prepare_level_python(img, mask, c_k, half)
+
+
+def _prepare_level_python(
+    img: NDArray[np.float32], mask: NDArray[np.bool_], c_k: FloatArray, half: int
+) -> _Level:
+    """:func:`_prepare_level` in array operations (the reference of the compiled path)."""
     n = 2 * half + 1
     H, W = img.shape
     base = np.round(c_k).astype(np.intp)
@@ -198,6 +209,39 @@ def _prepare_level(
     )
 
 
+def _prepare_level_compiled(
+    img: NDArray[np.float32],
+    mask: NDArray[np.bool_],
+    c_k: FloatArray,
+    half: int,
+) -> _Level:
+    """:func:`_prepare_level`'s arrays made by :func:`rovertrack.tracking._lk_jit.level_arrays`
+    (one pass over the pixels instead of ~40 small array operations: 0.16 -> 0.05 ms a level,
+    and a re-anchor prepares eight)."""
+    from rovertrack.tracking import _lk_jit
+
+    n = 2 * half + 1
+    base = np.round(c_k).astype(np.intp)
+    values, grid_u, grid_v, valid, sd, hessian, sxx, sxy, syy, n_valid = _lk_jit.level_arrays(
+        np.ascontiguousarray(img, dtype=np.float32),
+        np.ascontiguousarray(mask, dtype=np.bool_),
+        int(base[0]),
+        int(base[1]),
+        float(c_k[0]),
+        float(c_k[1]),
+        int(half),
+    )
+    textured = False
+    if n_valid >= max(_MIN_VALID_FRACTION * n * n, 9):
+        # The smaller eigenvalue of the gradients' mean outer product.
+        a, b, c = sxx / n_valid, sxy / n_valid, syy / n_valid
+        weakest = 0.5 * (a + c) - math.sqrt(max(0.25 * (a - c) ** 2 + b * b, 0.0))
+        textured = weakest > _MIN_GRADIENT**2
+    return _finish_level(
+        half, grid_u, grid_v, values, valid, sd, textured, hessian=hessian, zeroed=True
+    )
+
+
 def _finish_level(
     half: int,
     grid_u: NDArray[np.float32],
@@ -206,12 +250,19 @@ def _finish_level(
     valid: NDArray[np.bool_],
     sd: FloatArray,
     textured: bool,
+    *,
+    hessian: FloatArray | None = None,
+    zeroed: bool = False,
 ) -> _Level:
     """A level from its pixels and steepest-descent images: the normal equations over
-    the ``valid`` pixels; usable when ``textured`` with enough valid pixels, not singular."""
-    sd = sd.copy()
-    sd[~valid] = 0.0
-    hessian = sd.T @ sd
+    the ``valid`` pixels; usable when ``textured`` with enough valid pixels, not singular.
+    ``zeroed``: ``sd`` is already zero at the invalid pixels (and may be kept); ``hessian``:
+    its normal matrix, when already made."""
+    if not zeroed:
+        sd = sd.copy()
+        sd[~valid] = 0.0
+    if hessian is None:
+        hessian = sd.T @ sd
     n_valid = int(valid.sum())
     usable = textured and n_valid >= max(_MIN_VALID_FRACTION * valid.size, 9)
     usable = usable and _rcond(hessian) > _MIN_RCOND

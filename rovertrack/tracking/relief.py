@@ -157,6 +157,39 @@ def _fit_disparities(
     return d, ok
 
 
+def _fit(
+    left_roi: NDArray[np.float32],
+    right_roi: NDArray[np.float32],
+    left_origin: FloatArray,
+    right_origin: FloatArray,
+    rect: FloatArray,
+    disparity: FloatArray,
+    half: int,
+    iterations: int,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """:func:`_fit_disparities`, compiled (:mod:`rovertrack.tracking._relief_jit`) when numba is
+    there (~10x faster: the relief under a new fine template is measured at every re-anchor)."""
+    from rovertrack.tracking import _relief_jit
+
+    if not _relief_jit.AVAILABLE:  # pragma: no cover - numba is a dependency
+        return _fit_disparities(
+            left_roi, right_roi, left_origin, right_origin, rect, disparity, half, iterations
+        )
+    d, ok = _relief_jit.fit_disparities(
+        left_roi,
+        right_roi,
+        left_origin,
+        right_origin,
+        rect,
+        disparity,
+        half,
+        iterations,
+        _TOL_PX,
+        _MIN_TEXTURE,
+    )
+    return np.asarray(d, dtype=np.float64), np.asarray(ok, dtype=np.bool_)
+
+
 def _search_centre(
     left_roi: NDArray[np.float32],
     right_roi: NDArray[np.float32],
@@ -259,7 +292,7 @@ def patch_points(
     d = np.full(len(px), float(disparity0))
     ok = np.ones(len(px), dtype=bool)
     for half, iterations in _PASSES:
-        d, ok_pass = _fit_disparities(left_roi, right_roi, lo, ro, rect, d, half, iterations)
+        d, ok_pass = _fit(left_roi, right_roi, lo, ro, rect, d, half, iterations)
         ok &= ok_pass
     ok &= (np.abs(d - disparity0) <= max_move_px) & (d > 0)
     # A quadratic surface in disparity (the relief that matters: tilt and curvature), robust

@@ -165,8 +165,9 @@ class _Runner:
     def stereo_view_inputs(self, cap: Capture) -> Callable[[], tuple[StereoInputs | None, float]]:
         """For :class:`StereoView`: the capture's stereo inputs, and the ms spent making them.
 
-        Reading the partner image and rectifying the pair are the runner's (the 3D check of
-        the capture needs them too and finds them made): not the tracker's time.
+        Reading the partner image, making the pair's camera models and rectifying the pair
+        are the runner's (the 3D check of the capture needs them too and finds them made): not
+        the tracker's time.
         """
 
         def get() -> tuple[StereoInputs | None, float]:
@@ -180,8 +181,8 @@ class _Runner:
 
         Shared by the 3D check and the tracker's relief of the same capture (one image read
         and one rectification); the last two captures' are kept. Returns the inputs (None
-        without a partner) and the milliseconds this call spent reading the partner image
-        and rectifying the pair (0 when they were made already).
+        without a partner) and the milliseconds this call spent reading the partner image and
+        making the pair's models, and rectifying the pair (0 when they were made already).
         """
         key = (cap.frame, cap.camera)
         read_ms = rectify_ms = 0.0
@@ -196,10 +197,11 @@ class _Runner:
                     image_r = tr.image(cap_r)
                 except DatasetError:
                     cap_r = None
-                read_ms = 1e3 * (time.perf_counter() - t0)
                 if cap_r is not None:
                     left_model = tr.camera_model(cap, "rover")
                     right_model = tr.camera_model(cap_r, "rover")
+                read_ms = 1e3 * (time.perf_counter() - t0)
+                if cap_r is not None:
                     t0 = time.perf_counter()
                     pair = self._rectify(left_model, right_model)
                     rectify_ms = 1e3 * (time.perf_counter() - t0)

@@ -464,3 +464,35 @@ def test_the_compiled_iterations_are_the_python_ones(monkeypatch: pytest.MonkeyP
         "step_limit",
         "outside_image",
     }
+
+
+@pytest.mark.skipif(not _lk_available(), reason="numba is not installed")
+@pytest.mark.parametrize(
+    ("centre", "half"),
+    [((60.3, 59.7), 6), ((2.4, 40.6), 5), ((117.5, 118.2), 4), ((30.0, 90.5), 10)],
+)
+def test_compiled_template_levels_are_the_python_ones(
+    centre: tuple[float, float], half: int
+) -> None:
+    """The compiled preparation of a template level (numba) makes the arrays and normal
+    matrices of the array-operation one, at the border and around invalid pixels too."""
+    from rovertrack.tracking import lk_template
+
+    rng = np.random.default_rng(2)
+    img = texture()[:120, :120].copy()
+    mask = rng.random(img.shape) > 0.05
+    c = np.array(centre)
+    py = lk_template._prepare_level_python(img, mask, c, half)
+    jit = lk_template._prepare_level_compiled(img, mask, c, half)
+    assert (jit.usable, jit.n_valid, jit.half, jit.extent) == (
+        py.usable,
+        py.n_valid,
+        py.half,
+        py.extent,
+    )
+    for name in ("grid_u", "grid_v", "values", "valid", "grid"):
+        np.testing.assert_array_equal(getattr(jit, name), getattr(py, name), err_msg=name)
+    for name in ("sd", "sd_t", "hessian", "hessian_t"):
+        np.testing.assert_allclose(getattr(jit, name), getattr(py, name), rtol=1e-12, atol=1e-15)
+    for a, b in zip(jit.h_inv, py.h_inv, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-12)

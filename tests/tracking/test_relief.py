@@ -237,3 +237,71 @@ def test_the_patch_linear_map_is_tried_when_the_plane_facing_one_fails(
     monkeypatch.setattr(fine, "_MAX_DEVIATION", 0.25)  # the bound before: no second guess
     status, _ = run()
     assert status != "tracked"
+
+
+# ----------------------------------------------------------- per-pixel disparity fits
+
+
+def _stereo_rois(disparity: float, slope: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Rectified left and right regions of one textured scene: the right pixel of left
+    column ``u`` is ``u - d(u)``, ``d(u) = disparity + slope (u - 40)``."""
+    import cv2
+    import skimage.data
+
+    tex = np.asarray(skimage.data.gravel(), dtype=np.float32)[100:180, 200:300] / 255.0
+    left = cv2.GaussianBlur(tex, (0, 0), 1.5)
+    H, W = left.shape
+    uu, vv = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+    # right(x) = left(x + d): d is taken at x + d (one fixed-point step is exact for slope 0).
+    d = disparity + slope * (uu + disparity - 40.0)
+    right = cv2.remap(left, uu + d.astype(np.float32), vv, cv2.INTER_CUBIC)
+    return left, right.astype(np.float32)
+
+
+def _rect_pixels(n: int, rng: np.random.Generator) -> np.ndarray:
+    return np.column_stack([rng.uniform(30, 60, n), rng.uniform(20, 60, n)])
+
+
+@pytest.mark.parametrize("half", [4, 2, 1])
+def test_disparity_fits_recover_a_known_disparity(half: int) -> None:
+    """An integer disparity is found exactly; a fractional one within the bias of cubic
+    interpolation (the right region and both windows are interpolated: on this texture,
+    blurred by 1.5 px, 0.05 px median and 0.14 px at worst were measured)."""
+    from rovertrack.tracking import relief
+
+    rng = np.random.default_rng(3)
+    rect = _rect_pixels(40, rng)
+    origin = np.zeros(2)
+    for disparity, median_px, worst_px in ((6.0, 1e-3, 1e-3), (6.4, 0.08, 0.2)):
+        left, right = _stereo_rois(disparity)
+        start = np.full(len(rect), disparity + 0.3)
+        d, ok = relief._fit(left, right, origin, origin, rect, start, half, 30)
+        assert ok.all()
+        err = np.abs(d - disparity)
+        assert np.median(err) < median_px
+        assert err.max() < worst_px
+
+
+@pytest.mark.skipif(
+    not __import__("rovertrack.tracking._relief_jit", fromlist=["AVAILABLE"]).AVAILABLE,
+    reason="numba is not installed",
+)
+@pytest.mark.parametrize("half", [4, 1])
+def test_compiled_disparity_fits_are_the_python_ones(half: int) -> None:
+    """The compiled fit (numba) takes the same steps as the vectorised cv2.remap one,
+    invalid pixels (NaN, the region's border) included."""
+    from rovertrack.tracking import _relief_jit, relief
+
+    rng = np.random.default_rng(5)
+    left, right = _stereo_rois(5.2, slope=0.01)
+    right[30:36, 20:28] = np.nan  # outside the original image
+    rect = np.vstack([_rect_pixels(60, rng), [[2.0, 40.0], [50.0, 2.5], [45.3, 33.2]]])
+    lo, ro = np.array([0.0, 0.0]), np.array([0.5, 0.0])
+    start = np.full(len(rect), 5.0)
+    d_py, ok_py = relief._fit_disparities(left, right, lo, ro, rect, start, half, 8)
+    d_jit, ok_jit = _relief_jit.fit_disparities(
+        left, right, lo, ro, rect, start, half, 8, relief._TOL_PX, relief._MIN_TEXTURE
+    )
+    np.testing.assert_array_equal(ok_jit, ok_py)
+    assert 0 < ok_py.sum() < len(rect)
+    np.testing.assert_allclose(d_jit[ok_py], d_py[ok_py], atol=1e-3)
