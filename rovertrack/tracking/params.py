@@ -88,6 +88,16 @@ class TrackerParams:
         change on top of it would lose the match), ...
     reanchor_min_zncc : float, [-1, 1]
         ... or is below this.
+    reanchor_disagree_px : float, [0, 64]
+        Re-anchor rule 5 (:mod:`rovertrack.tracking.tracker`): a poor match (its ZNCC under
+        ``reanchor_min_zncc`` and ``reanchor_zncc_drop`` below its templates' first) is
+        tried again from templates cut at the last tracked image; the retry's answer replaces
+        the first when it matches better and lies farther than this from it (level-0 px). On
+        the benchmark's 11 traverses under 5 draws of the sensor noise and the 18 held-out and
+        more-seeds ones under 2 (91 runs), the two answers of the 14 poor matches agreed within
+        0.1 px (11) or differed by 0.9-1.3 px (3), where the first was the one in error (0.9-1.3
+        px off, the retry 0.1-0.2 px); the first, kept when they agree, keeps the chain the
+        other rules make (the 55 benchmark runs are unchanged).
     reanchor_min_ncc : float, [-1, 1]
         When the coarse NCC's peak falls below this, that template alone is re-cut from the
         current image (its context changes first).
@@ -174,6 +184,7 @@ class TrackerParams:
     lk_relief: bool = True
     lk_fine_symmetric: bool = True
     relief_correction_max_range_m: float = 1.5
+    reanchor_disagree_px: float = 0.5
 
     def __post_init__(self) -> None:
         hints = get_type_hints(type(self))
@@ -285,6 +296,7 @@ _RANGES: dict[str, tuple[Any, str]] = {
     "lk_fine_step_px": _between(0, 10, open_lo=True),
     "lk_fine_min_zncc": _between(-1, 1),
     "relief_correction_max_range_m": _between(0, 100),
+    "reanchor_disagree_px": _between(0, 64),
 }
 
 

@@ -91,6 +91,20 @@ less accurate NCC pixel would carry its error into every later image, reported a
    four other draws of the sensor noise (``bench/bench_noise_draws.py``) the target was then
    lost from the third stop to the end of the approach (76 images), and with the retry every
    image is tracked (the last mast image 0.37-1.54 px off).
+5. *poor match*: a tracked image whose refined ZNCC is under ``reanchor_min_zncc`` and more
+   than ``reanchor_zncc_drop`` under its templates' first match (rule 2 would re-anchor there,
+   keeping its answer's error in every later image) is tried once more the same way, from
+   templates cut at the last tracked image. The retry's answer replaces the first only when
+   it matches better and lies more than ``reanchor_disagree_px`` from it (reason
+   ``"reanchored_previous"``, ``first_try`` timing); otherwise the first stands, with what it
+   did to the templates, and the retry's time is its ``retry`` timing. Why: on the more-seeds
+   traverse seed17 under another draw of the noise, one such match at 7 m (ZNCC 0.79) was 0.9
+   px off, re-anchored there, and that error, constant on the rock, grew to 5.2 px at the end
+   of the approach, two images over 5 px reported tracked; the retry was 0.1 px off and the
+   last mast image ends 0.57 px off. Over 91 runs (the benchmark's 11 traverses under five
+   draws of the sensor noise, the 18 held-out and more-seeds ones under two) the retry's
+   answer was within 0.1 px of the first at 11 poor matches (they stand) and 0.9-1.3 px from
+   it at 3 (seed17 and the moving-sun sun03), where the first was the one in error.
 
 Each re-anchor at a tracked pixel keeps the error of that image: on the simulated approaches,
 matching a template cut at the true pixel into the next image (with the true warp) ends 0.1-1
@@ -285,6 +299,18 @@ class _State:
         """The same templates with another warp."""
         ref = self.zncc_ref if zncc_ref is None else zncc_ref
         return dataclasses.replace(self, A=A, lost=lost, zncc_ref=ref)
+
+
+def _with_time_of(kept: TrackResult, other: TrackResult, key: str) -> TrackResult:
+    """``kept`` with the time of the other try of its image added: its total as ``key`` and
+    in the total, and its stereo inputs (the runner's, left out of the tracker's time)."""
+    t = dict(kept.timings_ms)
+    o = other.timings_ms
+    t[key] = float(o.get("total", 0.0))
+    t["total"] = float(t.get("total", 0.0)) + t[key]
+    if "stereo_inputs" in o:
+        t["stereo_inputs"] = float(t.get("stereo_inputs", 0.0)) + float(o["stereo_inputs"])
+    return dataclasses.replace(kept, timings_ms=t)
 
 
 @dataclass(frozen=True, eq=False)
@@ -554,33 +580,50 @@ class Tracker:
         failed = res.status == "fallback" or (
             res.status == "lost" and res.reason not in ("not_visible", "outside_image")
         )
-        if not failed or not missed or last is None or last.retried:
+        # Re-anchor rule 5: a match too unlike its templates to be trusted: its ZNCC is under
+        # reanchor_min_zncc and has dropped by more than reanchor_zncc_drop below the
+        # templates' first match (the image would re-anchor there, keeping its error).
+        p = self.params
+        poor = (
+            res.status == "tracked"
+            and bool(res.lk_zncc < p.reanchor_min_zncc)
+            and bool(res.lk_zncc < before.zncc_ref - p.reanchor_zncc_drop)
+        )
+        if not ((failed and missed) or poor) or last is None or last.retried:
             return res
-        # Re-anchor rule 4: the second image in a row that templates older than the last
-        # tracked image did not match (NCC or Lucas-Kanade); they are cut again there (at its
-        # tracked pixel) and this image is tried once more.
+        # Rule 4: the second image in a row that templates older than the last tracked image
+        # did not match (NCC or Lucas-Kanade); they are cut again there (at its tracked pixel)
+        # and this image is tried once more. Rule 5: the same for a poor match.
         retry = self._retry_state(last)
-        state_after_first = self._state
+        state_after_first, last_after_first = self._state, self._last
         self._state = retry.moved(
             self._predicted_A(before, expected_warp, s) @ np.linalg.inv(last.A), lost=False
         )
         again = self._update(image, prediction, frame, camera, mask, 1.0, None, geometry)
         self._saved = before  # a rejected answer undoes the retry too
-        if again.status != "tracked":
+        if poor:
+            moved = float(np.hypot(*(np.asarray(again.pixel) - np.asarray(res.pixel))))
+            if not (
+                again.status == "tracked"
+                and bool(again.lk_zncc > res.lk_zncc)
+                and moved > p.reanchor_disagree_px
+            ):
+                # The retry confirms the first answer (or does no better): it stands, with
+                # what it did to the templates.
+                self._state, self._last = state_after_first, last_after_first
+                return _with_time_of(res, again, "retry")
+        elif again.status != "tracked":
             # Tried once from that image: the templates stay, the next retry waits for a new
             # tracked image.
             self._state, self._last = state_after_first, None
-            return res
+            return _with_time_of(res, again, "retry")
         self._missed = False
         if self._last is not None and self._last is not last:
             # Tracked by the retry: a later retry does not re-anchor on it (one unverified link
             # at most, never a frame-to-frame chain).
             self._last = dataclasses.replace(self._last, retried=True)
-        first_ms = float(res.timings_ms.get("total", 0.0))
-        timings = {**again.timings_ms, "first_try": first_ms}
-        timings["total"] = timings.get("total", 0.0) + first_ms
         reason = "+".join(n for n in ("reanchored_previous", again.reason) if n)
-        return dataclasses.replace(again, reason=reason, timings_ms=timings)
+        return dataclasses.replace(_with_time_of(again, res, "first_try"), reason=reason)
 
     def _retry_state(self, last: _LastTracked) -> _State:
         """Templates cut at the last tracked image."""

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from typing import Any
 
 import cv2
 import numpy as np
@@ -421,3 +423,57 @@ def test_a_retry_is_undone_by_reject_last_and_never_chained(base: NDArray[np.flo
     assert all(r.status != "tracked" for r in rs[3:]), [r.reason for r in rs[3:]]
     assert not any("reanchored_previous" in r.reasons for r in rs[3:])
     assert np.allclose(t2.anchor_pixel, r1.pixel)
+
+
+def _poor_match_run(
+    base: NDArray[np.float32], shift_px: float
+) -> tuple[Tracker, list, NDArray[np.float64]]:
+    """Frames 1-3 of a slowly turning texture, tracked with the default rules; frame 3's first
+    try is made a poor match (ZNCC 0.6, ``shift_px`` off its real answer), as a refinement
+    caught by a shadow's edge would be. Returns the tracker, the results and frame 3's real
+    first-try pixel."""
+    other = texture(np.random.default_rng(99))
+    t = Tracker(TrackerParams())
+    t.start(base, P0)
+    real_update = t._update
+    first: dict[str, Any] = {}
+
+    def scripted(*args: Any, **kw: Any) -> Any:
+        res = real_update(*args, **kw)
+        if args[2] == 3 and "pixel" not in first:  # frame 3, first try
+            first["pixel"] = res.pixel.copy()
+            return dataclasses.replace(
+                res, pixel=res.pixel + np.array([shift_px, 0.0]), lk_zncc=0.6
+            )
+        return res
+
+    t._update = scripted  # type: ignore[method-assign]
+    out = []
+    for k, a in enumerate((0.02, 0.04, 0.06), start=1):
+        pred = Prediction(
+            "ok", "", np.asarray(RETRY_TARGETS[k]) + np.array([6.0, -4.0]),
+            np.diag([144.0, 144.0]), "cam",
+        )  # fmt: skip
+        out.append(t.update(_turned(base, other, k, a), pred, frame=k, camera="cam"))
+    return t, out, first["pixel"]
+
+
+def test_a_poor_match_that_a_retry_contradicts_is_replaced(base: NDArray[np.float32]) -> None:
+    """Re-anchor rule 5: frame 3 matched poorly and 1.2 px away from where the templates cut
+    at frame 2 (its last tracked image) put it: the retry's answer is kept."""
+    _, (r1, r2, r3), _ = _poor_match_run(base, 1.2)
+    assert r1.status == r2.status == "tracked"
+    assert r3.status == "tracked" and r3.reasons[0] == "reanchored_previous", r3.reason
+    assert float(np.hypot(*(r3.pixel - RETRY_TARGETS[3]))) < 0.3
+    assert r3.lk_zncc > 0.9
+    assert r3.timings_ms["total"] >= r3.timings_ms["first_try"] > 0
+
+
+def test_a_poor_match_that_a_retry_confirms_stands(base: NDArray[np.float32]) -> None:
+    """Rule 5: a retry within reanchor_disagree_px of the first answer leaves it (and the
+    templates it left), its time counted."""
+    _, (_, _, r3), real = _poor_match_run(base, 0.1)
+    assert "reanchored_previous" not in r3.reasons, r3.reason
+    np.testing.assert_allclose(r3.pixel, real + np.array([0.1, 0.0]))
+    assert r3.lk_zncc == 0.6
+    assert r3.timings_ms["total"] >= r3.timings_ms["retry"] > 0
