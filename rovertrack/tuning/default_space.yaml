@@ -41,12 +41,15 @@ lk_fine_symmetric: {type: categorical, choices: [true, false]}
 # Checks and template policy: the 3D check's distance, and the re-anchor rules (new templates
 # when a singular value of the warp leaves [1 / reanchor_scale, reanchor_scale], or when the
 # refined ZNCC drops by reanchor_zncc_drop below the templates' first match or under
-# reanchor_min_zncc; the coarse NCC template alone when its peak is under reanchor_min_ncc).
+# reanchor_min_zncc; the coarse NCC template alone when its peak is under reanchor_min_ncc;
+# a poor match's retry from the last tracked image replaces it when farther than
+# reanchor_disagree_px).
 check_3d_max_m: {type: float, low: 0.05, high: 1.0, log: true}
 reanchor_scale: {type: float, low: 1.05, high: 2.0}
 reanchor_zncc_drop: {type: float, low: 0.005, high: 0.2, log: true}
 reanchor_min_zncc: {type: float, low: 0.5, high: 0.95}
 reanchor_min_ncc: {type: float, low: 0.5, high: 0.95}
+reanchor_disagree_px: {type: float, low: 0.1, high: 2.0, log: true}
 
 # Photometric normalisation before matching (0: raw intensities).
 normalize_sigma_px: {type: categorical, choices: [0.0, 2.0, 4.0, 6.0, 8.0]}
