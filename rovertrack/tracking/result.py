@@ -6,8 +6,10 @@ stream. The status says how far the answer can be trusted:
 * ``"tracked"``: every stage that ran succeeded (``reason`` may still carry a note:
   ``"reacquired"`` after a lost image, ``"reanchored"`` when new templates were cut
   (``"ncc_reanchored"``: only the coarse search's; ``"reanchored_previous"``: cut at the last
-  tracked image after a second miss in a row, and this image matched from there, the failed
-  attempt's time in ``timings_ms["first_try"]``), ``"designated"`` for the designation image
+  tracked image after a second miss in a row or a poor match, and this image matched from
+  there, the first attempt's time in ``timings_ms["first_try"]`` and the new templates'
+  cutting in ``"retry_cut"``, both in ``"total"``; a retry that is not kept leaves its time
+  in ``"retry"`` and ``"retry_cut"``), ``"designated"`` for the designation image
   itself, ``"handoff_image"`` for the first image of a body camera, ``"relief_corrected"``
   when the runner moved a close mast answer by the offsets its template chain's relief left
   on the rock, ``"relief_uncorrected:WHY"`` when it measured no such move (``within_noise``,

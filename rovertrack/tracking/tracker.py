@@ -79,7 +79,9 @@ less accurate NCC pixel would carry its error into every later image, reported a
    fails, or the coarse NCC), and they were cut before the last tracked image, they are cut
    again at that image, at its TRACKED pixel (never at an NCC answer), and the image is tried
    once more from there (the warp predicted since that image); the result's reason starts
-   with ``"reanchored_previous"`` and its ``first_try`` timing is the failed attempt's. A
+   with ``"reanchored_previous"``, its ``first_try`` timing is the failed attempt's and
+   ``retry_cut`` the new templates' cutting (both in its total; a retry that fails leaves its
+   time as ``retry`` and ``retry_cut``). A
    retry that does not track leaves the templates as they were, and the next retry waits for
    a new tracked image; an image tracked by a retry is never where a later retry re-anchors
    (one such link at most, never a frame-to-frame chain: on the moving-sun held-out traverse
@@ -165,7 +167,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -301,15 +303,20 @@ class _State:
         return dataclasses.replace(self, A=A, lost=lost, zncc_ref=ref)
 
 
-def _with_time_of(kept: TrackResult, other: TrackResult, key: str) -> TrackResult:
-    """``kept`` with the time of the other try of its image added: its total as ``key`` and
-    in the total, and its stereo inputs (the runner's, left out of the tracker's time)."""
+def _with_time_of(
+    kept: TrackResult, other: TrackResult, key: str, cut: Mapping[str, float]
+) -> TrackResult:
+    """``kept`` with the time of the other try of its image added: the other's total as
+    ``key``, and the retry's templates' cutting (``cut``: :meth:`Tracker._retry_state`) as
+    ``"retry_cut"``, both in the total; the stereo inputs of both (the runner's, left out of
+    the tracker's time) too."""
     t = dict(kept.timings_ms)
-    o = other.timings_ms
-    t[key] = float(o.get("total", 0.0))
-    t["total"] = float(t.get("total", 0.0)) + t[key]
-    if "stereo_inputs" in o:
-        t["stereo_inputs"] = float(t.get("stereo_inputs", 0.0)) + float(o["stereo_inputs"])
+    t[key] = float(other.timings_ms.get("total", 0.0))
+    t["retry_cut"] = float(cut.get("total", 0.0))
+    t["total"] = float(t.get("total", 0.0)) + t[key] + t["retry_cut"]
+    for extra in (other.timings_ms, cut):
+        if "stereo_inputs" in extra:
+            t["stereo_inputs"] = float(t.get("stereo_inputs", 0.0)) + float(extra["stereo_inputs"])
     return dataclasses.replace(kept, timings_ms=t)
 
 
@@ -594,7 +601,7 @@ class Tracker:
         # Rule 4: the second image in a row that templates older than the last tracked image
         # did not match (NCC or Lucas-Kanade); they are cut again there (at its tracked pixel)
         # and this image is tried once more. Rule 5: the same for a poor match.
-        retry = self._retry_state(last)
+        retry, cut_ms = self._retry_state(last)
         state_after_first, last_after_first = self._state, self._last
         self._state = retry.moved(
             self._predicted_A(before, expected_warp, s) @ np.linalg.inv(last.A), lost=False
@@ -611,25 +618,29 @@ class Tracker:
                 # The retry confirms the first answer (or does no better): it stands, with
                 # what it did to the templates.
                 self._state, self._last = state_after_first, last_after_first
-                return _with_time_of(res, again, "retry")
+                return _with_time_of(res, again, "retry", cut_ms)
         elif again.status != "tracked":
             # Tried once from that image: the templates stay, the next retry waits for a new
             # tracked image.
             self._state, self._last = state_after_first, None
-            return _with_time_of(res, again, "retry")
+            return _with_time_of(res, again, "retry", cut_ms)
         self._missed = False
         if self._last is not None and self._last is not last:
             # Tracked by the retry: a later retry does not re-anchor on it (one unverified link
             # at most, never a frame-to-frame chain).
             self._last = dataclasses.replace(self._last, retried=True)
         reason = "+".join(n for n in ("reanchored_previous", again.reason) if n)
-        return dataclasses.replace(_with_time_of(again, res, "first_try"), reason=reason)
+        return dataclasses.replace(_with_time_of(again, res, "first_try", cut_ms), reason=reason)
 
-    def _retry_state(self, last: _LastTracked) -> _State:
-        """Templates cut at the last tracked image."""
+    def _retry_state(self, last: _LastTracked) -> tuple[_State, dict[str, float]]:
+        """Templates cut at the last tracked image, and the timings of cutting them
+        (``"total"``; ``"relief"`` and ``"stereo_inputs"`` as :func:`fine.cut` counts them)."""
+        t0 = time.perf_counter()
+        timings: dict[str, float] = {}
         anchor = cut_anchor(last.image, last.mask, last.pixel.copy(), self.params)
-        fine = fine_stage.cut(anchor.small, last.pixel, last.geometry, anchor=anchor)
-        return _State(anchor, np.eye(2), lost=False, fine=fine)
+        fine = fine_stage.cut(anchor.small, last.pixel, last.geometry, timings, anchor=anchor)
+        timings["total"] = 1e3 * (time.perf_counter() - t0)
+        return _State(anchor, np.eye(2), lost=False, fine=fine), timings
 
     @staticmethod
     def _predicted_A(state: _State, expected_warp: ArrayLike | None, s: float) -> FloatArray:

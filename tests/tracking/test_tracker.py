@@ -466,7 +466,8 @@ def test_a_poor_match_that_a_retry_contradicts_is_replaced(base: NDArray[np.floa
     assert r3.status == "tracked" and r3.reasons[0] == "reanchored_previous", r3.reason
     assert float(np.hypot(*(r3.pixel - RETRY_TARGETS[3]))) < 0.3
     assert r3.lk_zncc > 0.9
-    assert r3.timings_ms["total"] >= r3.timings_ms["first_try"] > 0
+    t = r3.timings_ms
+    assert t["total"] >= t["first_try"] + t["retry_cut"] and min(t["first_try"], t["retry_cut"]) > 0
 
 
 def test_a_poor_match_that_a_retry_confirms_stands(base: NDArray[np.float32]) -> None:
@@ -476,4 +477,5 @@ def test_a_poor_match_that_a_retry_confirms_stands(base: NDArray[np.float32]) ->
     assert "reanchored_previous" not in r3.reasons, r3.reason
     np.testing.assert_allclose(r3.pixel, real + np.array([0.1, 0.0]))
     assert r3.lk_zncc == 0.6
-    assert r3.timings_ms["total"] >= r3.timings_ms["retry"] > 0
+    t = r3.timings_ms
+    assert t["total"] >= t["retry"] + t["retry_cut"] and min(t["retry"], t["retry_cut"]) > 0
