@@ -8,13 +8,16 @@ stays from draw to draw; what it owes to the noise changes. A figure read off on
 traverse (the tracking benchmark's "final error under 1 px on k of 11") is one sample of that
 spread.
 
+``--group held-out`` runs the 18 held-out and more-seeds traverses instead (its own section:
+no silent failure off the traverses the defaults were chosen on).
+
 Usage::
 
-    .venv/bin/python bench/bench_noise_draws.py [--draws 5] [--jobs 2] \\
-        [--output docs/benchmarks.md]
+    .venv/bin/python bench/bench_noise_draws.py [--group benchmark|held-out] [--draws 5] \\
+        [--jobs 2] [--output docs/benchmarks.md]
 
-The first run simulates (draws - 1) x 11 traverses (~40 s each, two at a time); later runs
-reuse them.
+The first run simulates (draws - 1) x 11 traverses (~40 s each, two at a time; 18 for
+held-out); later runs reuse them.
 """
 
 from __future__ import annotations
@@ -37,6 +40,23 @@ import _sections  # noqa: E402
 import _traverses  # noqa: E402
 
 SECTION = "noise_draws"
+# The traverse groups: (names, section, title, what draw 0 is).
+GROUPS = {
+    "benchmark": (
+        list(_traverses.SEEDS),
+        SECTION,
+        "Tracking under other draws of the sensor noise",
+        "the demo + 10 seeds",
+        "the tracking benchmark's traverses",
+    ),
+    "held-out": (
+        [*_traverses.HELD_OUT, *_traverses.MORE],
+        "noise_draws_held_out",
+        "Tracking under other draws of the sensor noise: held-out and more seeds",
+        "the 9 held-out traverses and the 9 more seeds",
+        "the tracking benchmark's held-out and more-seeds traverses",
+    ),
+}
 
 
 def _simulate(args: tuple[str, int]) -> str:
@@ -67,14 +87,15 @@ def _median(xs: list[float]) -> float:
     return statistics.median([x if math.isfinite(x) else math.inf for x in xs]) if xs else math.nan
 
 
-def table(jobs: list[dict[str, Any]], draws: int, seconds: float) -> str:
+def table(jobs: list[dict[str, Any]], draws: int, seconds: float, group: str = "benchmark") -> str:
     from rovertrack.evaluation.metrics import summarize
 
+    order, _, _, which, draw0 = GROUPS[group]
     by = {(j["traverse"], j["draw"]): j for j in jobs}
-    names = [n for n in _traverses.SEEDS if all((n, d) in by for d in range(draws))]
+    names = [n for n in order if all((n, d) in by for d in range(draws))]
     lines = [
-        f"rovertrack on the demo + 10 seeds, each under {draws} draws of the sensor noise "
-        f"(draw 0: the tracking benchmark's traverses; draws 1-{draws - 1}: the same field, "
+        f"rovertrack on {which}, each under {draws} draws of the sensor noise "
+        f"(draw 0: {draw0}; draws 1-{draws - 1}: the same field, "
         "poses, pointing and truth, other shot and read noise). Machine: "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores. Total "
         f"{seconds:.0f} s (tracking only).",
@@ -120,13 +141,15 @@ def table(jobs: list[dict[str, Any]], draws: int, seconds: float) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--group", choices=sorted(GROUPS), default="benchmark")
     parser.add_argument("--draws", type=int, default=5, help="noise draws per traverse (>= 1)")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args(argv)
     if args.draws < 1:
         parser.error(f"--draws: expected an integer >= 1, got {args.draws}")
-    work = [(n, d) for d in range(args.draws) for n in _traverses.SEEDS]
+    names, section, title, _, _ = GROUPS[args.group]
+    work = [(n, d) for d in range(args.draws) for n in names]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:  # simulate what is missing
         for path in pool.map(_simulate, work):
             print(f"traverse {path}", file=sys.stderr, flush=True)
@@ -140,14 +163,11 @@ def main(argv: list[str] | None = None) -> int:
             f"failures {s['failures']} (unflagged {s['unflagged']})",
             file=sys.stderr,
         )
-    body = table(jobs, args.draws, time.perf_counter() - t0)
-    _sections.publish(
-        body,
-        args.output,
-        SECTION,
-        title="Tracking under other draws of the sensor noise",
-        command=".venv/bin/python bench/bench_noise_draws.py",
-    )
+    body = table(jobs, args.draws, time.perf_counter() - t0, args.group)
+    command = ".venv/bin/python bench/bench_noise_draws.py"
+    if args.group != "benchmark":
+        command += f" --group {args.group} --draws {args.draws}"
+    _sections.publish(body, args.output, section, title=title, command=command)
     return 0
 
 
