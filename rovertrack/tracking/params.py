@@ -72,10 +72,11 @@ class TrackerParams:
     reanchor_scale : float, (1, 10]
         New templates are cut from the current image when a singular value of the warp's
         linear part leaves ``[1 / reanchor_scale, reanchor_scale]``. A trade of speed for
-        accuracy: 1.15 with a 15x15 fine template (``lk_fine_half_px=7``) re-anchors at more
-        than half the images, and each re-anchor measures its relief (~7 ms), so an update
-        takes 11.3 ms (median; 3.7 ms with the defaults in the same week, over the 5 ms
-        target). In return, on the benchmark's 11 traverses under five draws of the sensor
+        accuracy: 1.15 with a 15x15 fine template (``lk_fine_half_px=7``) re-anchors at 65 %
+        of the updates, and each re-anchor cuts templates (~1 ms) and measures its relief
+        (~2.5 ms), so the median update is a re-anchor's: 6.2 ms one job at a time (11.3 ms
+        before the relief fits were compiled; 3.0 ms with the defaults), over the 5 ms
+        target. In return, on the benchmark's 11 traverses under five draws of the sensor
         noise each (``bench/bench_noise_draws.py``) the last mast image was under 1 px on 48
         of 55 runs (38 with the defaults), median 0.51 px (0.69), body 0.46 px (0.55); on the
         18 held-out and more-seeds traverses under two draws, 24 of 36 (17), median 0.65 px
