@@ -31,7 +31,7 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
@@ -40,16 +40,27 @@ import _sections  # noqa: E402
 import _traverses  # noqa: E402
 
 SECTION = "noise_draws"
-# The traverse groups: (names, section, title, what draw 0 is).
+
+
+class Group(NamedTuple):
+    """A group of traverses the benchmark runs, and where its table goes."""
+
+    names: list[str]
+    section: str
+    title: str
+    which: str  # the traverses, in the table's first line
+    draw0: str  # what their draw 0 is
+
+
 GROUPS = {
-    "benchmark": (
+    "benchmark": Group(
         list(_traverses.SEEDS),
         SECTION,
         "Tracking under other draws of the sensor noise",
         "the demo + 10 seeds",
         "the tracking benchmark's traverses",
     ),
-    "held-out": (
+    "held-out": Group(
         [*_traverses.HELD_OUT, *_traverses.MORE],
         "noise_draws_held_out",
         "Tracking under other draws of the sensor noise: held-out and more seeds",
@@ -90,12 +101,12 @@ def _median(xs: list[float]) -> float:
 def table(jobs: list[dict[str, Any]], draws: int, seconds: float, group: str = "benchmark") -> str:
     from rovertrack.evaluation.metrics import summarize
 
-    order, _, _, which, draw0 = GROUPS[group]
+    g = GROUPS[group]
     by = {(j["traverse"], j["draw"]): j for j in jobs}
-    names = [n for n in order if all((n, d) in by for d in range(draws))]
+    names = [n for n in g.names if all((n, d) in by for d in range(draws))]
     lines = [
-        f"rovertrack on {which}, each under {draws} draws of the sensor noise "
-        f"(draw 0: {draw0}; draws 1-{draws - 1}: the same field, "
+        f"rovertrack on {g.which}, each under {draws} draws of the sensor noise "
+        f"(draw 0: {g.draw0}; draws 1-{draws - 1}: the same field, "
         "poses, pointing and truth, other shot and read noise). Machine: "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores. Total "
         f"{seconds:.0f} s (tracking only).",
@@ -148,8 +159,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.draws < 1:
         parser.error(f"--draws: expected an integer >= 1, got {args.draws}")
-    names, section, title, _, _ = GROUPS[args.group]
-    work = [(n, d) for d in range(args.draws) for n in names]
+    g = GROUPS[args.group]
+    work = [(n, d) for d in range(args.draws) for n in g.names]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:  # simulate what is missing
         for path in pool.map(_simulate, work):
             print(f"traverse {path}", file=sys.stderr, flush=True)
@@ -167,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     command = ".venv/bin/python bench/bench_noise_draws.py"
     if args.group != "benchmark":
         command += f" --group {args.group} --draws {args.draws}"
-    _sections.publish(body, args.output, section, title=title, command=command)
+    _sections.publish(body, args.output, g.section, title=g.title, command=command)
     return 0
 
 

@@ -11,7 +11,8 @@ a template, one pixel at a time, as the vectorised Python path does them all at 
 
 The samples are those of ``cv2.remap(..., INTER_CUBIC, BORDER_CONSTANT, NaN)`` (OpenCV's cubic
 kernel, ``A = -0.75``, at the exact fraction): a sample whose 4x4 support leaves the image,
-or holds a NaN, is NaN. The two paths agree to ~1e-5 px (``tests/tracking/test_relief.py``).
+or holds a NaN, is NaN. The two paths agree to ~5e-4 px (the remap path samples at float32
+positions; ``tests/tracking/test_relief.py``).
 """
 
 from __future__ import annotations

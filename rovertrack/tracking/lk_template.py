@@ -21,6 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from rovertrack.calib.base import FloatArray
 from rovertrack.errors import ShapeError
+from rovertrack.tracking import _lk_jit
 from rovertrack.tracking.pyramid import as_image, as_mask, build_pyramid, to_level
 
 __all__ = ["AffineTemplate", "make_template"]
@@ -161,8 +162,6 @@ def _prepare_level(
     (the paper's "two pixel difference"); a pixel is valid when it and its four neighbours
     are inside the image and valid.
     """
-    from rovertrack.tracking import _lk_jit
-
     if _lk_jit.AVAILABLE:
         return _prepare_level_compiled(img, mask, c_k, half)
     return _prepare_level_python(img, mask, c_k, half)
@@ -218,8 +217,6 @@ def _prepare_level_compiled(
     """:func:`_prepare_level`'s arrays made by :func:`rovertrack.tracking._lk_jit.level_arrays`
     (one pass over the pixels instead of ~40 small array operations: 0.16 -> 0.05 ms a level,
     and a re-anchor prepares eight)."""
-    from rovertrack.tracking import _lk_jit
-
     n = 2 * half + 1
     base = np.round(c_k).astype(np.intp)
     values, grid_u, grid_v, valid, sd, hessian, sxx, sxy, syy, n_valid = _lk_jit.level_arrays(

@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from rovertrack.calib.base import CameraModel, FloatArray
 from rovertrack.calib.stereo import RectifiedPair
 from rovertrack.pointing.epipolar import rect_to_original
+from rovertrack.tracking import _relief_jit
 
 __all__ = ["parallax_offsets", "patch_points"]
 
@@ -169,13 +170,11 @@ def _fit(
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """:func:`_fit_disparities`, compiled (:mod:`rovertrack.tracking._relief_jit`) when numba is
     there (~10x faster: the relief under a new fine template is measured at every re-anchor)."""
-    from rovertrack.tracking import _relief_jit
-
     if not _relief_jit.AVAILABLE:  # pragma: no cover - numba is a dependency
         return _fit_disparities(
             left_roi, right_roi, left_origin, right_origin, rect, disparity, half, iterations
         )
-    d, ok = _relief_jit.fit_disparities(
+    return _relief_jit.fit_disparities(
         left_roi,
         right_roi,
         left_origin,
@@ -187,7 +186,6 @@ def _fit(
         _TOL_PX,
         _MIN_TEXTURE,
     )
-    return np.asarray(d, dtype=np.float64), np.asarray(ok, dtype=np.bool_)
 
 
 def _search_centre(

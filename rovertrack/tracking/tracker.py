@@ -78,35 +78,36 @@ less accurate NCC pixel would carry its error into every later image, reported a
 4. *retry*: when, for the second image in a row, the templates do not match (Lucas-Kanade
    fails, or the coarse NCC), and they were cut before the last tracked image, they are cut
    again at that image, at its TRACKED pixel (never at an NCC answer), and the image is tried
-   once more from there (the warp predicted since that image); the result's reason starts
-   with ``"reanchored_previous"``, its ``first_try`` timing is the failed attempt's and
+   once more from there (the warp predicted since that image); the result's reason starts with
+   ``"reanchored_previous"``, its ``first_try`` timing is the failed attempt's and
    ``retry_cut`` the new templates' cutting (both in its total; a retry that fails leaves its
-   time as ``retry`` and ``retry_cut``). A
-   retry that does not track leaves the templates as they were, and the next retry waits for
-   a new tracked image; an image tracked by a retry is never where a later retry re-anchors
-   (one such link at most, never a frame-to-frame chain: on the moving-sun held-out traverse
-   sun03, chained retries walked 7 px off, all "tracked"). The first failure alone is reported as
-   ever, because the next image often matches the old templates again (on the benchmark's
-   seed02 and seed25 a retry at the first failure re-anchored at a far image and ended 0.3-0.9
-   px worse). Why: a template whose patch straddles a rock's rim, with another rock behind
-   it, stops matching the original templates well before ``reanchor_scale``; on seed05 under
-   four other draws of the sensor noise (``bench/bench_noise_draws.py``) the target was then
-   lost from the third stop to the end of the approach (76 images), and with the retry every
-   image is tracked (the last mast image 0.37-1.54 px off).
+   time as ``retry`` and ``retry_cut``). A retry that does not track leaves the templates as
+   they were, and the next retry waits for a new tracked image; an image tracked by a retry is
+   never where a later retry re-anchors (one such link at most, never a frame-to-frame chain:
+   on the moving-sun held-out traverse sun03, chained retries walked 7 px off, all "tracked").
+   The first failure alone is reported as ever, because the next image often matches the old
+   templates again (on the benchmark's seed02 and seed25 a retry at the first failure
+   re-anchored at a far image and ended 0.3-0.9 px worse). Why: a template whose patch straddles a
+   rock's rim, with another rock behind it, stops matching the original templates well before
+   ``reanchor_scale``; on seed05 under four other draws of the sensor noise
+   (``bench/bench_noise_draws.py``) the target was then lost from the third stop to the end of
+   the approach (76 images), and with the retry every image is tracked (the last mast image
+   0.37-1.54 px off).
 5. *poor match*: a tracked image whose refined ZNCC is under ``reanchor_min_zncc`` and more
    than ``reanchor_zncc_drop`` under its templates' first match (rule 2 would re-anchor there,
    keeping its answer's error in every later image) is tried once more the same way, from
-   templates cut at the last tracked image. The retry's answer replaces the first only when
-   it matches better and lies more than ``reanchor_disagree_px`` from it (reason
-   ``"reanchored_previous"``, ``first_try`` timing); otherwise the first stands, with what it
-   did to the templates, and the retry's time is its ``retry`` timing. Why: on the more-seeds
-   traverse seed17 under another draw of the noise, one such match at 7 m (ZNCC 0.79) was 0.9
-   px off, re-anchored there, and that error, constant on the rock, grew to 5.2 px at the end
-   of the approach, two images over 5 px reported tracked; the retry was 0.1 px off and the
-   last mast image ends 0.57 px off. Over 91 runs (the benchmark's 11 traverses under five
-   draws of the sensor noise, the 18 held-out and more-seeds ones under two) the retry's
-   answer was within 0.1 px of the first at 11 poor matches (they stand) and 0.9-1.3 px from
-   it at 3 (seed17 and the moving-sun sun03), where the first was the one in error.
+   templates cut at the last tracked image. The retry's answer replaces the first only when it
+   matches better and lies more than ``reanchor_disagree_px`` from it (reason
+   ``"reanchored_previous"``, timings as rule 4's); otherwise the first stands, with what it
+   did to the templates, and the retry's time is its ``retry`` and ``retry_cut`` timings (in
+   its total). Why: on the more-seeds traverse seed17 under another draw of the noise, one such
+   match at 7 m (ZNCC 0.79) was 0.9 px off, re-anchored there, and that error, constant on the
+   rock, grew to 5.2 px at the end of the approach, two images over 5 px reported tracked; the
+   retry was 0.1 px off and the last mast image ends 0.57 px off. Over 91 runs (the benchmark's
+   11 traverses under five draws of the sensor noise, the 18 held-out and more-seeds ones under
+   two) the retry's answer was within 0.1 px of the first at 11 poor matches (they stand) and
+   0.9-1.3 px from it at 3 (seed17 and the moving-sun sun03), where the first was the one in
+   error.
 
 Each re-anchor at a tracked pixel keeps the error of that image: on the simulated approaches,
 matching a template cut at the true pixel into the next image (with the true warp) ends 0.1-1
