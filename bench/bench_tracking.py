@@ -95,11 +95,14 @@ def _job(args: tuple[str, str]) -> dict[str, Any]:
 
 def _final_surface(tr: Any, rows: list[dict[str, Any]], results: Any) -> dict[str, float] | None:
     """The last mast image of the approach: error (px), range (m), where the answer lands on
-    the true surface (mm from the target) and how obliquely the target is seen there and
-    at the designation (|cos| of view ray and normal)."""
+    the true surface (mm from the target), how obliquely the target is seen there and at the
+    designation (|cos| of view ray and normal), and the designation's own floor: how precisely
+    its fine template can be found again at all (the Cramer-Rao bound, the sensor's noise),
+    carried through the true surface into the last image."""
     import numpy as np
 
-    from rovertrack.evaluation.metrics import surface_offset
+    from rovertrack.evaluation.metrics import designation_floor, surface_offset
+    from rovertrack.tracking.params import TrackerParams
 
     pixels = {(r.frame, r.camera): r.pixel for r in results}
 
@@ -110,18 +113,34 @@ def _final_surface(tr: Any, rows: list[dict[str, Any]], results: Any) -> dict[st
     if not mast:
         return None
     out: dict[str, float] = {"error_px": mast[-1]["error_px"]}
+    seen: dict[str, Any] = {}
     for key, row in (("first", mast[0]), ("final", mast[-1])):
         cap = tr.capture(row["frame"], row["camera"])
         depth = tr.depth(cap)
         if depth is None:
             return None
         model = tr.camera_model(cap, "world", which="true")
+        seen[key] = (cap, model, depth)
         got = surface_offset(model, depth, pixels[row["frame"], row["camera"]], tr.target_world)
         out[f"{key}_cos"] = got.incidence_cos
         if key == "final":
             out["offset_mm"] = 1e3 * got.offset_m
             centre = np.array([[(model.width - 1) / 2, (model.height - 1) / 2]])
             out["range_m"] = float(np.linalg.norm(tr.target_world - model.unproject(centre)[0][0]))
+    render = tr.manifest.get("provenance", {}).get("parameters", {}).get("render", {})
+    cap0, model0, depth0 = seen["first"]
+    if cap0.target_pixel_true is not None and "gain_e_per_dn" in render:
+        floor = designation_floor(
+            tr.image(cap0, normalize=False),
+            model0,
+            depth0,
+            cap0.target_pixel_true,
+            seen["final"][1],
+            half_px=TrackerParams().lk_fine_half_px,
+            gain_e_per_dn=float(render["gain_e_per_dn"]),
+            read_noise_dn=float(render["read_noise_dn"]),
+        )
+        out |= {"floor_px": floor.end_sigma_px, "stretch": floor.end_px_per_px}
     return out
 
 
@@ -318,17 +337,25 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
             "seen (|cos| of view ray and normal) at the designation and at the end. An offset "
             "d on a surface seen at incidence cos from range r is about f d cos / r px: the "
             "same few millimetres picked up far away at a grazing view grow in pixels as the "
-            "camera comes close and looks at the surface head-on.",
+            "camera comes close and looks at the surface head-on. Stretch: how many last-image "
+            "pixels one designation pixel is (through the true surface); floor: the "
+            "designation's own limit carried there (rovertrack.evaluation.metrics."
+            "designation_floor: the Cramer-Rao bound, 1 sigma, of finding the 13x13 fine "
+            "template again under the sensor's shot and read noise, with gain and bias "
+            "unknown, times that stretch; no tracker does better on average, whatever it "
+            "does in between).",
             "",
             "| traverse | final error (px) | range (m) | surface offset (mm) | "
-            "incidence at designation | incidence at end |",
-            "|---|---:|---:|---:|---:|---:|",
+            "incidence at designation | incidence at end | stretch (px per px) | "
+            "floor at end (px) |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for j in surf:
             f = j["final_surface"]
             lines.append(
                 f"| {j['traverse']} | {_fmt(f['error_px'])} | {_fmt(f['range_m'])} | "
-                f"{_fmt(f['offset_mm'])} | {_fmt(f['first_cos'])} | {_fmt(f['final_cos'])} |"
+                f"{_fmt(f['offset_mm'])} | {_fmt(f['first_cos'])} | {_fmt(f['final_cos'])} | "
+                f"{_fmt(f.get('stretch', math.nan), 1)} | {_fmt(f.get('floor_px', math.nan))} |"
             )
     lines += [
         "",

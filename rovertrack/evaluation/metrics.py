@@ -19,12 +19,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rovertrack.calib.base import CameraModel, FloatArray
+from rovertrack.errors import ShapeError
 from rovertrack.tracking.result import TRACK_STATUSES
 
 __all__ = [
     "FAILURE_PX",
+    "DesignationFloor",
     "SurfaceOffset",
+    "designation_floor",
     "image_errors",
+    "localization_floor",
     "summarize",
     "surface_offset",
     "traverse_metrics",
@@ -271,6 +275,28 @@ def _json_ready(x: Any) -> Any:
     return x
 
 
+def _surface_point(model: CameraModel, depth: NDArray[np.float64], uv: ArrayLike) -> FloatArray:
+    """The true surface point seen at pixel ``uv``: where its ray meets the plane of the four
+    pixel centres' points around it (exact on a plane, where interpolating the ranges is
+    not); NaN off the image, on no surface, or across a depth edge (``_EDGE_SPREAD``)."""
+    u, v = (float(x) for x in np.asarray(uv, dtype=np.float64).reshape(2))
+    if not (math.isfinite(u) and math.isfinite(v)):
+        return np.full(3, np.nan)
+    c0, r0 = math.floor(u), math.floor(v)
+    if not (0 <= c0 < depth.shape[1] - 1 and 0 <= r0 < depth.shape[0] - 1):
+        return np.full(3, np.nan)
+    q = depth[r0 : r0 + 2, c0 : c0 + 2]
+    if not np.all(np.isfinite(q)) or float(np.ptp(q)) > _EDGE_SPREAD * float(q.min()):
+        return np.full(3, np.nan)
+    corners = np.array([[c0, r0], [c0 + 1, r0], [c0, r0 + 1], [c0 + 1, r0 + 1]], float)
+    o4, d4 = model.unproject(corners)
+    P = o4 + q.reshape(4, 1) * d4
+    n = np.cross(P[3] - P[0], P[2] - P[1])
+    o, d = model.unproject(np.array([[u, v]]))
+    t = float((P.mean(axis=0) - o[0]) @ n) / float(d[0] @ n)
+    return np.asarray(o[0] + t * d[0], dtype=np.float64)
+
+
 class SurfaceOffset(NamedTuple):
     """Where an answer lands on the true surface, against the target (:func:`surface_offset`)."""
 
@@ -313,22 +339,7 @@ def surface_offset(
     X = np.asarray(target, dtype=np.float64).reshape(3)
 
     def point(uv: FloatArray) -> FloatArray:
-        # The ray of uv meets the plane of the four pixel centres around it (their points from
-        # the ranges): exact on a plane, where interpolating the ranges is not.
-        u, v = float(uv[0]), float(uv[1])
-        c0, r0 = math.floor(u), math.floor(v)
-        if not (0 <= c0 < depth.shape[1] - 1 and 0 <= r0 < depth.shape[0] - 1):
-            return np.full(3, np.nan)
-        q = depth[r0 : r0 + 2, c0 : c0 + 2]
-        if not np.all(np.isfinite(q)) or float(np.ptp(q)) > _EDGE_SPREAD * float(q.min()):
-            return np.full(3, np.nan)
-        corners = np.array([[c0, r0], [c0 + 1, r0], [c0, r0 + 1], [c0 + 1, r0 + 1]], float)
-        o4, d4 = model.unproject(corners)
-        P = o4 + q.reshape(4, 1) * d4
-        n = np.cross(P[3] - P[0], P[2] - P[1])
-        o, d = model.unproject(np.array([[u, v]]))
-        t = float((P.mean(axis=0) - o[0]) @ n) / float(d[0] @ n)
-        return np.asarray(o[0] + t * d[0], dtype=np.float64)
+        return _surface_point(model, depth, uv)
 
     px = np.asarray(pixel, dtype=np.float64).reshape(2)
     if not np.all(np.isfinite(px)):
@@ -344,3 +355,113 @@ def surface_offset(
     ray = X - o[0]
     cos = float(abs(n @ ray) / (np.linalg.norm(n) * np.linalg.norm(ray)))
     return SurfaceOffset(offset, cos)
+
+
+class DesignationFloor(NamedTuple):
+    """How precisely a designation image can pin its target down (:func:`designation_floor`)."""
+
+    sigma_px: float  # the bound's RMS error (both axes) of the target's pixel in that image
+    end_sigma_px: float  # the same error carried through the true surface into a later image
+    end_px_per_px: float  # the largest stretch of that mapping: later-image px per px
+
+
+def localization_floor(
+    image_dn: ArrayLike,
+    pixel: ArrayLike,
+    half_px: int,
+    *,
+    gain_e_per_dn: float,
+    read_noise_dn: float,
+) -> FloatArray:
+    """Cramér-Rao bound (2x2 covariance, px^2) of a template's position between two images.
+
+    The template is the ``(2 half_px + 1)^2`` window of ``image_dn`` (raw counts, DN) around
+    ``pixel``; it is matched into another image of the same scene with the same sensor noise
+    (Poisson shot noise of ``gain_e_per_dn`` electrons per DN and Gaussian read noise), with
+    an unknown gain and bias as Lucas-Kanade estimates them. Per pixel ``i`` the noise
+    variance is ``x_i / gain + read^2`` in each image, so the difference of the two carries
+    twice it, and the Fisher information of (translation, gain, bias) is
+    ``sum_i s_i s_i^T / (2 var_i)`` with ``s_i = (du x_i, dv x_i, x_i, 1)``; the bound is the
+    translation's block of its inverse. The gradients are central differences of the noisy
+    image, whose own noise adds ``var_i / 2`` per axis to their square, taken off again.
+
+    No estimator that sees only those pixels does better on average: it is a floor on how
+    precisely the window can be found again, whatever the tracker (the images' blur, relief and
+    interpolation add to it, never take from it).
+
+    Raises
+    ------
+    ShapeError
+        For an image that is not 2-D, or a window that does not fit inside it.
+    ValueError
+        For a non-positive gain, a negative read noise or a half size under 1.
+    """
+    img = np.asarray(image_dn, dtype=np.float64)
+    if img.ndim != 2:
+        msg = f"image_dn: expected a 2-D image, got shape {img.shape}"
+        raise ShapeError(msg)
+    if not (gain_e_per_dn > 0 and read_noise_dn >= 0 and int(half_px) >= 1):
+        msg = (
+            "expected gain_e_per_dn > 0, read_noise_dn >= 0 and half_px >= 1, got "
+            f"{gain_e_per_dn}, {read_noise_dn}, {half_px}"
+        )
+        raise ValueError(msg)
+    h = int(half_px)
+    u, v = (round(float(x)) for x in np.asarray(pixel, dtype=np.float64).reshape(2))
+    if not (h + 1 <= u < img.shape[1] - h - 1 and h + 1 <= v < img.shape[0] - h - 1):
+        msg = f"pixel {pixel!r:.40}: its {2 * h + 1} px window and a 1 px border are not all inside"
+        raise ShapeError(msg)
+    win = img[v - h - 1 : v + h + 2, u - h - 1 : u + h + 2]
+    x = win[1:-1, 1:-1].ravel()
+    du = 0.5 * (win[1:-1, 2:] - win[1:-1, :-2]).ravel()
+    dv = 0.5 * (win[2:, 1:-1] - win[:-2, 1:-1]).ravel()
+    var = np.maximum(x, 0.0) / gain_e_per_dn + read_noise_dn**2
+    S = np.stack([du, dv, x, np.ones_like(x)], axis=1)
+    w = 1.0 / (2.0 * var)
+    F = (S * w[:, None]).T @ S
+    F[0, 0] -= float(np.sum(w * var / 2.0))
+    F[1, 1] -= float(np.sum(w * var / 2.0))
+    return np.asarray(np.linalg.inv(F)[:2, :2], dtype=np.float64)
+
+
+def designation_floor(
+    image_dn: ArrayLike,
+    model: CameraModel,
+    range_map: ArrayLike,
+    pixel: ArrayLike,
+    later_model: CameraModel,
+    *,
+    half_px: int,
+    gain_e_per_dn: float,
+    read_noise_dn: float,
+    step_px: float = 0.25,
+) -> DesignationFloor:
+    """The :func:`localization_floor` of a designation's window, and what it is in a later image.
+
+    The target is only defined by the designation image: an error ``e`` there moves it along
+    the true surface (``range_map``, the designation's; ``model`` and ``later_model`` the TRUE
+    models, in one frame) and is ``J e`` in the later image, with ``J`` the derivative of
+    designation pixel -> surface point -> later pixel (central differences of ``step_px``).
+    Seen far away at a grazing angle and at the end from close and head-on, one designation
+    pixel can be 20 later pixels: a floor of 0.03 px at the designation is then 0.6 px at the
+    end of the approach, for any tracker. NaN fields where the surface is not known there.
+    """
+    depth = np.asarray(range_map, dtype=np.float64)
+    p0 = np.asarray(pixel, dtype=np.float64).reshape(2)
+    cov = localization_floor(
+        image_dn, p0, half_px, gain_e_per_dn=gain_e_per_dn, read_noise_dn=read_noise_dn
+    )
+    J = np.empty((2, 2))
+    for k in range(2):
+        d = np.zeros(2)
+        d[k] = step_px
+        ends = np.stack(
+            [_surface_point(model, depth, p0 + d), _surface_point(model, depth, p0 - d)]
+        )
+        px = np.asarray(later_model.project(ends), dtype=np.float64)
+        J[:, k] = (px[0] - px[1]) / (2.0 * step_px)
+    sigma = math.sqrt(float(np.trace(cov)))
+    if not np.all(np.isfinite(J)):
+        return DesignationFloor(sigma, math.nan, math.nan)
+    end = math.sqrt(max(float(np.trace(J @ cov @ J.T)), 0.0))
+    return DesignationFloor(sigma, end, float(np.linalg.svd(J, compute_uv=False)[0]))

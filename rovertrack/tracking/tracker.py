@@ -120,7 +120,11 @@ match 0.7 px (see docs/benchmarks.md). With the true range maps instead of the s
 the forward match alone would leave 0.4 px. What is left is mostly set far away: on seed07 the
 answer sits 2.2 mm from the target on the rock by the fourth stop (0.15 px at 7.3 m, where the
 rock's face is seen 61 deg from its normal) and 3.7 mm at the end, where that offset, seen
-head-on from 1.2 m, is 3.9 px (rovertrack.evaluation.metrics.surface_offset). The cause is the
+head-on from 1.2 m, is 3.9 px (rovertrack.evaluation.metrics.surface_offset). Noise is not
+what limits it: one designation pixel of seed07 is 20 pixels of its last mast image, and the
+Cramer-Rao bound of finding the designation's fine template again under the sensor's noise,
+carried there, is 0.48 px (0.12-0.34 px on the benchmark's ten other traverses;
+rovertrack.evaluation.metrics.designation_floor, docs/benchmarks.md). The cause is the
 target's own relief (bench/bench_relief.py, with the simulator's range maps in place of the
 stereo relief), and how well the stereo pair measures it far away: over eight draws of the
 sensor noise on seed07 (same scene), the last mast image ends 0.26-7.3 px off (median 2.4) with

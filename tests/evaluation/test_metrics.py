@@ -213,3 +213,119 @@ def test_the_relief_correction_is_not_in_the_update_time() -> None:
     r.timings_ms["relief_correction"] = 35.0
     r.timings_ms["total"] += 35.0
     assert image_errors(tr, [r])[0]["time_ms"] == 2.0
+
+
+def _sinusoids(n: int, seed: int = 0) -> Any:
+    """A smooth texture (DN) as a sum of plane waves, exact at any shift: f(u, v)."""
+    rng = np.random.default_rng(seed)
+    k = 12
+    om, th = rng.uniform(0.15, 0.9, k), rng.uniform(0.0, np.pi, k)
+    ph, amp = rng.uniform(0.0, 2 * np.pi, k), rng.uniform(60.0, 160.0, k)
+
+    def f(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        waves = [
+            a * np.sin(w * (np.cos(t) * u + np.sin(t) * v) + p)
+            for w, t, p, a in zip(om, th, ph, amp, strict=True)
+        ]
+        return 1500.0 + np.sum(waves, axis=0)
+
+    return f
+
+
+def test_localization_floor_is_what_lucas_kanade_reaches() -> None:
+    """Lucas-Kanade (translation, gain and bias) of a 13x13 template between two noisy images
+    of an exactly shifted texture scatters as the bound says: at high SNR it is efficient, and
+    no estimator is much better (the bound is computed from one noisy image, so it carries a
+    few per cent of scatter itself)."""
+    from rovertrack.evaluation.metrics import localization_floor
+    from rovertrack.tracking.lk import make_template, track_affine
+
+    n, gain, read = 48, 4.0, 2.0
+    f = _sinusoids(n)
+    uu, vv = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float))
+    shift, c = np.array([0.3, -0.2]), np.array([23.0, 24.0])
+    clean = f(uu, vv), f(uu - shift[0], vv - shift[1])
+    rng = np.random.default_rng(1)
+
+    def noisy(x: np.ndarray) -> np.ndarray:
+        return rng.poisson(x * gain) / gain + rng.normal(0.0, read, x.shape)
+
+    cov = localization_floor(noisy(clean[0]), c, 6, gain_e_per_dn=gain, read_noise_dn=read)
+    found = []
+    for _ in range(200):
+        a, b = noisy(clean[0]), noisy(clean[1])
+        tpl = make_template((a / 4095).astype(np.float32), c, 6, levels=1)
+        warp0 = np.hstack([np.eye(2), (c + shift + 0.2)[:, None]])
+        got = track_affine(
+            tpl,
+            [(b / 4095).astype(np.float32)],
+            warp0,
+            affine=False,
+            max_iterations=30,
+            eps_px=1e-4,
+        )
+        found.append(np.asarray(got.warp)[:, 2] - c)
+    scatter = math.sqrt(float(np.sum(np.var(found, axis=0))))
+    bound = math.sqrt(float(np.trace(cov)))
+    assert 0.015 < bound < 0.04  # ~0.027 px: 12 bit, ~1500 DN, 100 DN waves
+    assert 0.8 < scatter / bound < 1.25
+
+
+def test_localization_floor_grows_with_noise_and_refuses_bad_input() -> None:
+    """From recorded (noisy) images: more noise, or half the contrast, raise the floor."""
+    from rovertrack.errors import ShapeError
+    from rovertrack.evaluation.metrics import localization_floor
+
+    f = _sinusoids(40)
+    uu, vv = np.meshgrid(np.arange(40, dtype=float), np.arange(40, dtype=float))
+    rng = np.random.default_rng(2)
+
+    def recorded(x: np.ndarray, gain: float, read: float) -> np.ndarray:
+        return rng.poisson(x * gain) / gain + rng.normal(0.0, read, x.shape)
+
+    clean = f(uu, vv)
+    quiet = localization_floor(
+        recorded(clean, 4.0, 2.0), (20, 20), 6, gain_e_per_dn=4.0, read_noise_dn=2.0
+    )
+    loud = localization_floor(
+        recorded(clean, 1.0, 20.0), (20, 20), 6, gain_e_per_dn=1.0, read_noise_dn=20.0
+    )
+    assert np.trace(loud) > 3 * np.trace(quiet)
+    # With read noise only (the same everywhere), half the contrast is exactly four times the
+    # variance; shot noise, larger where the texture is brighter, weights the pixels apart.
+    flat = 1500.0 + 0.5 * (clean - 1500.0)
+    only_read = {"gain_e_per_dn": 1e6, "read_noise_dn": 10.0}
+    full = localization_floor(recorded(clean, 1e6, 10.0), (20, 20), 6, **only_read)
+    half = localization_floor(recorded(flat, 1e6, 10.0), (20, 20), 6, **only_read)
+    assert np.trace(half) == pytest.approx(4 * np.trace(full), rel=0.05)
+    img = clean
+    with pytest.raises(ShapeError, match="window"):
+        localization_floor(img, (3, 20), 6, gain_e_per_dn=4.0, read_noise_dn=2.0)
+    with pytest.raises(ValueError, match="gain_e_per_dn"):
+        localization_floor(img, (20, 20), 6, gain_e_per_dn=0.0, read_noise_dn=2.0)
+
+
+def test_designation_floor_carries_the_bound_through_the_surface() -> None:
+    """A plane seen head-on from 5 m and then from 2.5 m: every designation pixel is two later
+    pixels, and so is the floor."""
+    from rovertrack.evaluation.metrics import designation_floor, localization_floor
+
+    model, rng_map, _, X = _plane_scene(0.0)
+    T_world_from_later = np.eye(4)
+    T_world_from_later[2, 3] = 2.5  # 2.5 m nearer the plane, same axis
+    later = model.transformed(T_world_from_later)
+    f = _sinusoids(200)
+    uu, vv = np.meshgrid(np.arange(200, dtype=float), np.arange(200, dtype=float))
+    img = f(uu, vv)
+    p = model.project(X[None])[0]
+    noise = {"gain_e_per_dn": 4.0, "read_noise_dn": 2.0}
+    got = designation_floor(img, model, rng_map, p, later, half_px=6, **noise)
+    alone = math.sqrt(float(np.trace(localization_floor(img, p, 6, **noise))))
+    assert got.sigma_px == pytest.approx(alone)
+    assert got.end_px_per_px == pytest.approx(2.0, rel=1e-3)
+    assert got.end_sigma_px == pytest.approx(2.0 * alone, rel=1e-3)
+    # Off the surface there is nothing to carry it through.
+    rng_map[:] = np.nan
+    assert math.isnan(
+        designation_floor(img, model, rng_map, p, later, half_px=6, **noise).end_sigma_px
+    )
