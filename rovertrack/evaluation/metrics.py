@@ -385,9 +385,10 @@ def localization_floor(
     translation's block of its inverse. The gradients are central differences of the noisy
     image, whose own noise adds ``var_i / 2`` per axis to their square, taken off again.
 
-    No estimator that sees only those pixels does better on average: it is a floor on how
+    No unbiased estimator that sees only those pixels scatters less: it is a floor on how
     precisely the window can be found again, whatever the tracker (the images' blur, relief and
-    interpolation add to it, never take from it).
+    interpolation add to it, never take from it). A window without texture (less gradient than its
+    noise alone gives) has no floor: infinite variances.
 
     Raises
     ------
@@ -421,6 +422,10 @@ def localization_floor(
     F = (S * w[:, None]).T @ S
     F[0, 0] -= float(np.sum(w * var / 2.0))
     F[1, 1] -= float(np.sum(w * var / 2.0))
+    try:
+        np.linalg.cholesky(F)
+    except np.linalg.LinAlgError:
+        return np.diag([math.inf, math.inf])
     return np.asarray(np.linalg.inv(F)[:2, :2], dtype=np.float64)
 
 

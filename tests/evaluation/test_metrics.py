@@ -299,6 +299,8 @@ def test_localization_floor_grows_with_noise_and_refuses_bad_input() -> None:
     half = localization_floor(recorded(flat, 1e6, 10.0), (20, 20), 6, **only_read)
     assert np.trace(half) == pytest.approx(4 * np.trace(full), rel=0.05)
     img = clean
+    flat_window = localization_floor(np.full_like(clean, 1500.0), (20, 20), 6, **only_read)
+    assert np.all(np.isinf(np.diag(flat_window)))  # no texture: nothing to find again
     with pytest.raises(ShapeError, match="window"):
         localization_floor(img, (3, 20), 6, gain_e_per_dn=4.0, read_noise_dn=2.0)
     with pytest.raises(ValueError, match="gain_e_per_dn"):
