@@ -234,9 +234,7 @@ def _prepare_level_compiled(
         a, b, c = sxx / n_valid, sxy / n_valid, syy / n_valid
         weakest = 0.5 * (a + c) - math.sqrt(max(0.25 * (a - c) ** 2 + b * b, 0.0))
         textured = weakest > _MIN_GRADIENT**2
-    return _finish_level(
-        half, grid_u, grid_v, values, valid, sd, textured, hessian=hessian, zeroed=True
-    )
+    return _finish_level(half, grid_u, grid_v, values, valid, sd, textured, hessian=hessian)
 
 
 def _finish_level(
@@ -249,16 +247,14 @@ def _finish_level(
     textured: bool,
     *,
     hessian: FloatArray | None = None,
-    zeroed: bool = False,
 ) -> _Level:
     """A level from its pixels and steepest-descent images: the normal equations over
     the ``valid`` pixels; usable when ``textured`` with enough valid pixels, not singular.
-    ``zeroed``: ``sd`` is already zero at the invalid pixels (and may be kept); ``hessian``:
-    its normal matrix, when already made."""
-    if not zeroed:
+    ``hessian``: its normal matrix, when already made (``sd`` is then zero at the invalid
+    pixels already, and is kept as it is)."""
+    if hessian is None:
         sd = sd.copy()
         sd[~valid] = 0.0
-    if hessian is None:
         hessian = sd.T @ sd
     n_valid = int(valid.sum())
     usable = textured and n_valid >= max(_MIN_VALID_FRACTION * valid.size, 9)

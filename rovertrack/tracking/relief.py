@@ -170,22 +170,10 @@ def _fit(
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """:func:`_fit_disparities`, compiled (:mod:`rovertrack.tracking._relief_jit`) when numba is
     there (~10x faster: the relief under a new fine template is measured at every re-anchor)."""
+    args = (left_roi, right_roi, left_origin, right_origin, rect, disparity, half, iterations)
     if not _relief_jit.AVAILABLE:  # pragma: no cover - numba is a dependency
-        return _fit_disparities(
-            left_roi, right_roi, left_origin, right_origin, rect, disparity, half, iterations
-        )
-    return _relief_jit.fit_disparities(
-        left_roi,
-        right_roi,
-        left_origin,
-        right_origin,
-        rect,
-        disparity,
-        half,
-        iterations,
-        _TOL_PX,
-        _MIN_TEXTURE,
-    )
+        return _fit_disparities(*args)
+    return _relief_jit.fit_disparities(*args, _TOL_PX, _MIN_TEXTURE)
 
 
 def _search_centre(

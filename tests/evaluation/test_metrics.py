@@ -298,13 +298,12 @@ def test_localization_floor_grows_with_noise_and_refuses_bad_input() -> None:
     full = localization_floor(recorded(clean, 1e6, 10.0), (20, 20), 6, **only_read)
     half = localization_floor(recorded(flat, 1e6, 10.0), (20, 20), 6, **only_read)
     assert np.trace(half) == pytest.approx(4 * np.trace(full), rel=0.05)
-    img = clean
     flat_window = localization_floor(np.full_like(clean, 1500.0), (20, 20), 6, **only_read)
     assert np.all(np.isinf(np.diag(flat_window)))  # no texture: nothing to find again
     with pytest.raises(ShapeError, match="window"):
-        localization_floor(img, (3, 20), 6, gain_e_per_dn=4.0, read_noise_dn=2.0)
+        localization_floor(clean, (3, 20), 6, gain_e_per_dn=4.0, read_noise_dn=2.0)
     with pytest.raises(ValueError, match="gain_e_per_dn"):
-        localization_floor(img, (20, 20), 6, gain_e_per_dn=0.0, read_noise_dn=2.0)
+        localization_floor(clean, (20, 20), 6, gain_e_per_dn=0.0, read_noise_dn=2.0)
 
 
 def test_designation_floor_carries_the_bound_through_the_surface() -> None:
