@@ -9,10 +9,10 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from rovertrack.sim.config import load_config
+from rovertrack.sim.config import SimConfig, load_config
 from rovertrack.sim.scenario import made_with, simulate
 
-__all__ = ["HELD_OUT", "MORE", "ROBUSTNESS", "ROOT", "SEEDS", "ensure"]
+__all__ = ["HELD_OUT", "MORE", "ROBUSTNESS", "ROOT", "SEEDS", "config", "ensure"]
 
 ROOT = Path("out/bench/traverses")
 
@@ -39,17 +39,22 @@ HELD_OUT: dict[str, list[str]] = {f"seed{k:02d}": [f"seed={k}"] for k in range(1
 MORE: dict[str, list[str]] = {f"seed{k:02d}": [f"seed={k}"] for k in range(17, 26)}
 
 
-def ensure(name: str, *, preset: str = "demo", root: Path = ROOT, noise_draw: int = 0) -> Path:
-    """The traverse of scenario ``name`` (a key of SEEDS, ROBUSTNESS, HELD_OUT or MORE),
-    simulated if needed; ``noise_draw`` k > 0 is the same traverse with the k-th other draw of
-    the sensor noise (``<name>-noise<k>``: same field, poses and truth, other image noise)."""
+def config(name: str, *, preset: str = "demo", noise_draw: int = 0) -> SimConfig:
+    """The simulator's configuration of scenario ``name`` (see :func:`ensure`)."""
     overrides = {**SEEDS, **ROBUSTNESS, **HELD_OUT, **MORE}[name]
     seeds = [int(o.split("=", 1)[1]) for o in overrides if o.startswith("seed=")]
     rest = [o for o in overrides if not o.startswith("seed=")]
     cfg = load_config(preset, overrides=rest, seed=seeds[0] if seeds else None)
     label = name if noise_draw == 0 else f"{name}-noise{noise_draw}"
-    cfg = dataclasses.replace(cfg, name=label, noise_draw=noise_draw)
-    path = root / label
+    return dataclasses.replace(cfg, name=label, noise_draw=noise_draw)
+
+
+def ensure(name: str, *, preset: str = "demo", root: Path = ROOT, noise_draw: int = 0) -> Path:
+    """The traverse of scenario ``name`` (a key of SEEDS, ROBUSTNESS, HELD_OUT or MORE),
+    simulated if needed; ``noise_draw`` k > 0 is the same traverse with the k-th other draw of
+    the sensor noise (``<name>-noise<k>``: same field, poses and truth, other image noise)."""
+    cfg = config(name, preset=preset, noise_draw=noise_draw)
+    path = root / cfg.name
     if not made_with(path, cfg):
         simulate(cfg, path, overwrite=True)
     return path
