@@ -20,9 +20,16 @@ is 1-2 px off at the end, and which way depends on the texture and relief under 
 Usage::
 
     .venv/bin/python bench/bench_nearby_designations.py [--offset 2] [--jobs 2] \\
-        [--output docs/benchmarks.md]
+        [--group benchmark|held-out] [--set KEY=VALUE ...] [--output docs/benchmarks.md]
 
-Mast stream only (the body cameras start from the last mast answer). ~2 min on 2 cores.
+``--group held-out`` runs the 18 held-out and more-seeds traverses instead (no default was chosen
+on them; its own section of the docs).
+
+``--set`` changes a tracker parameter (rovertrack.tracking.params.TrackerParams, a YAML value)
+for every run: a what-if read on 99 runs rather than on 11.
+
+Mast stream only (the body cameras start from the last mast answer). ~1.5 min on 2 cores (~2.5
+for held-out).
 """
 
 from __future__ import annotations
@@ -48,27 +55,43 @@ import numpy as np  # noqa: E402
 SECTION = "nearby_designations"
 TITLE = "Tracking from designations a few pixels away (diagnostic)"
 COMMAND = ".venv/bin/python bench/bench_nearby_designations.py"
+#: The traverses of each group, what the table calls them, and the docs section they go to.
+GROUPS: dict[str, tuple[list[str], str, str]] = {
+    "benchmark": (list(_traverses.SEEDS), "the demo + 10 seeds", SECTION),
+    "held-out": (
+        [*_traverses.HELD_OUT, *_traverses.MORE],
+        "the 9 held-out traverses and the 9 more seeds",
+        f"{SECTION}_held_out",
+    ),
+}
 DIRECTIONS = 8
+#: An answer farther than this from the truth (or none while visible) is a failure.
+FAILURE_PX = 5.0
 
 
-def _true_pixel(scene: Any, m0: Any, pixel0: np.ndarray, m: Any) -> tuple[np.ndarray, bool]:
-    """Where the true surface point under ``pixel0`` of the designation image (true model ``m0``,
-    world frame) is seen by the true model ``m``, and whether it is visible there (as
-    sim.scene.target_truth decides for the target)."""
+def _hit(scene: Any, m0: Any, pixel0: np.ndarray) -> np.ndarray | None:
+    """The true surface point under ``pixel0`` of the designation image (true model ``m0``,
+    world frame): its ray cast on the simulated field; None when it hits nothing."""
     o, d = m0.unproject(np.asarray(pixel0, dtype=np.float64)[None])
     rng, _, _ = scene.renderer.cast(o, d)
     if not np.isfinite(rng[0]):
+        return None
+    return np.asarray(o[0] + rng[0] * d[0] / np.linalg.norm(d[0]), dtype=np.float64)
+
+
+def _seen(scene: Any, X: np.ndarray | None, m: Any) -> tuple[np.ndarray, bool]:
+    """Where ``X`` is seen by the true model ``m`` and whether it is visible there (inside the
+    image, nothing between: as sim.scene.target_truth decides for the target)."""
+    if X is None:
         return np.full(2, np.nan), False
-    X = o[0] + rng[0] * d[0] / np.linalg.norm(d[0])
     px = np.asarray(m.project(X[None]), dtype=np.float64)[0]
     w, h = m.image_size
     inside = bool(np.all(np.isfinite(px)) and -0.5 <= px[0] <= w - 0.5 and -0.5 <= px[1] <= h - 0.5)
     centre = np.asarray(m.unproject(np.array([[w / 2, h / 2]]))[0][0])
-    seen = inside and bool(scene.renderer.visible(X[None], centre, tol_m=0.01)[0])
-    return px, seen
+    return px, inside and bool(scene.renderer.visible(X[None], centre, tol_m=0.01)[0])
 
 
-def _job(args: tuple[str, float]) -> dict[str, Any]:
+def _job(args: tuple[str, float, dict[str, Any]]) -> dict[str, Any]:
     import dataclasses
 
     import cv2
@@ -76,11 +99,13 @@ def _job(args: tuple[str, float]) -> dict[str, Any]:
     cv2.setNumThreads(1)
     from rovertrack.datasets import open_traverse
     from rovertrack.sim.scene import Scene
+    from rovertrack.tracking.params import TrackerParams
     from rovertrack.tracking.run import track_traverse
 
-    name, offset = args
+    name, offset, changes = args
+    params = TrackerParams().updated(changes, "--set")
     scene = Scene(_traverses.config(name))
-    runs = []
+    runs: list[dict[str, Any]] = []
     with open_traverse(_traverses.ensure(name)) as tr:
         des = tr.designation
         assert des is not None, f"{name}: a simulated traverse has a designation"
@@ -89,21 +114,40 @@ def _job(args: tuple[str, float]) -> dict[str, Any]:
             key=lambda c: c.frame,
         )
         m0 = tr.camera_model(tr.capture(des.frame, des.camera), "world", "true")
-        m_last = tr.camera_model(last, "world", "true")
+        later = [(c.frame, c.camera) for c in tr.captures if c.camera == des.camera]
+        models = {k: tr.camera_model(tr.capture(*k), "world", "true") for k in later}
         angles = 2 * math.pi * np.arange(DIRECTIONS) / DIRECTIONS
         shifts = [np.zeros(2)] + [offset * np.array([math.cos(a), math.sin(a)]) for a in angles]
         for shift in shifts:
             pixel0 = np.asarray(des.pixel, dtype=np.float64) + shift
-            truth, seen = _true_pixel(scene, m0, pixel0, m_last)
+            X = _hit(scene, m0, pixel0)
             tr.designation = dataclasses.replace(des, pixel=pixel0)
             try:
-                res = track_traverse(tr, camera_streams=[des.camera])
+                res = track_traverse(tr, params=params, camera_streams=[des.camera])
             finally:
                 tr.designation = des
+            flagged = unflagged = 0
+            for r in res:
+                if r.frame <= des.frame:
+                    continue
+                truth, seen = _seen(scene, X, models[(r.frame, r.camera)])
+                err = float(np.linalg.norm(np.asarray(r.pixel, dtype=np.float64) - truth))
+                if seen and not err <= FAILURE_PX:  # NaN: no answer while visible
+                    flagged += r.status != "tracked"
+                    unflagged += r.status == "tracked"
             answer = next(r for r in res if (r.frame, r.camera) == (last.frame, last.camera))
+            truth, seen = _seen(scene, X, models[(last.frame, last.camera)])
             error = np.asarray(answer.pixel, dtype=np.float64) - truth
-            nan2 = np.full(2, np.nan)
-            runs.append({"shift": shift, "truth": truth, "error": error if seen else nan2})
+            runs.append(
+                {
+                    "shift": shift,
+                    "truth": truth,
+                    "error": error if seen else np.full(2, np.nan),
+                    "status": answer.status,
+                    "flagged": flagged,
+                    "unflagged": unflagged,
+                }
+            )
         # The designated pixel's own ray cast against the truth the traverse recorded.
         recorded = np.asarray(last.target_pixel_true, dtype=np.float64)
         check = float(np.linalg.norm(runs[0]["truth"] - recorded))
@@ -114,9 +158,18 @@ def _fmt(x: float) -> str:
     return "-" if not math.isfinite(x) else f"{x:.2f}"
 
 
-def table(jobs: list[dict[str, Any]], offset: float, seconds: float) -> str:
+def table(
+    jobs: list[dict[str, Any]],
+    offset: float,
+    seconds: float,
+    changes: dict[str, Any] | None = None,
+    group: str = "benchmark",
+) -> str:
+    what = "rovertrack" + (
+        f" ({', '.join(f'{k}={v}' for k, v in changes.items())})" if changes else ""
+    )
     lines = [
-        f"rovertrack on the demo + 10 seeds (the tracking benchmark's traverses and noise), "
+        f"{what} on {GROUPS[group][1]} (the tracking benchmark's traverses and noise), "
         f"each run from the designated pixel and from {DIRECTIONS} pixels {offset:g} px away "
         f"from it (every {360 // DIRECTIONS} deg). Machine: "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores. Total "
@@ -128,14 +181,17 @@ def table(jobs: list[dict[str, Any]], offset: float, seconds: float) -> str:
         "nine share (the length of the median of their error vectors: itself uncertain by about "
         "a third of the spread, from nine runs) and their spread about it (rms distance). Truth "
         "check: the designated pixel's ray cast on the simulated field against the traverse's "
-        "recorded truth (px).",
+        "recorded truth (px). Failures: mast images (all of them, not only the last) where an "
+        f"answer is over {FAILURE_PX:g} px from its point's truth or missing while the point is "
+        "visible, over the nine runs: flagged (fallback or lost) / unflagged (reported tracked).",
         "",
         "| traverse | target (px) | around it, sorted (px) | under 1 px | shared (px) | "
-        "spread (px) | truth check (px) |",
-        "|---|---:|---|---:|---:|---:|---:|",
+        "spread (px) | failures: flagged / unflagged | truth check (px) |",
+        "|---|---:|---|---:|---:|---:|---:|---:|",
     ]
     norms_all: list[float] = []
     spreads: list[float] = []
+    n_unflagged = runs_unflagged = 0
     for j in jobs:
         errs = np.array([r["error"] for r in j["runs"]])
         norms = np.hypot(errs[:, 0], errs[:, 1])
@@ -148,12 +204,16 @@ def table(jobs: list[dict[str, Any]], offset: float, seconds: float) -> str:
         )
         around = sorted(norms[1:], key=lambda x: x if math.isfinite(x) else math.inf)
         under = int(np.sum(norms[ok] < 1.0))
+        flagged = sum(int(r["flagged"]) for r in j["runs"])
+        unflagged = sum(int(r["unflagged"]) for r in j["runs"])
+        n_unflagged += unflagged
+        runs_unflagged += sum(1 for r in j["runs"] if r["unflagged"])
         norms_all += [float(x) for x in norms]
         spreads.append(spread)
         lines.append(
             f"| {j['traverse']} | {_fmt(float(norms[0]))} | {', '.join(_fmt(x) for x in around)} "
             f"| {under} of {len(norms)} | {_fmt(float(np.hypot(*shared)))} | {_fmt(spread)} | "
-            f"{j['truth_check_px']:.0e} |"
+            f"{flagged} / {unflagged} | {j['truth_check_px']:.0e} |"
         )
     finite = [x for x in norms_all if math.isfinite(x)]
     med = statistics.median([x if math.isfinite(x) else math.inf for x in norms_all])
@@ -162,7 +222,8 @@ def table(jobs: list[dict[str, Any]], offset: float, seconds: float) -> str:
         f"All {len(jobs)} x {DIRECTIONS + 1} runs: last mast image median {_fmt(med)} px, under "
         f"1 px on {sum(1 for x in finite if x < 1.0)} of {len(norms_all)}; spread about what a "
         f"traverse's runs share: median {_fmt(statistics.median(spreads))} px over the "
-        "traverses.",
+        f"traverses; unflagged failures: {n_unflagged} images, in {runs_unflagged} of "
+        f"{len(norms_all)} runs.",
     ]
     return "\n".join(lines)
 
@@ -171,18 +232,38 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--offset", type=float, default=2.0, help="px from the designated pixel")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--group", choices=sorted(GROUPS), default="benchmark")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="changes")
     ap.add_argument("--output", type=Path, default=None, help="docs/benchmarks.md to update")
     a = ap.parse_args(argv)
     if not a.offset > 0:
         ap.error(f"--offset: expected a number of pixels > 0, got {a.offset}")
-    names = list(_traverses.SEEDS)
+    import yaml
+
+    from rovertrack.errors import RovertrackError
+    from rovertrack.tracking.params import TrackerParams
+
+    changes: dict[str, Any] = {}
+    for item in a.changes:
+        key, eq, value = item.partition("=")
+        if not eq:
+            ap.error(f"--set {item}: expected KEY=VALUE")
+        changes[key.strip()] = yaml.safe_load(value)
+    try:
+        TrackerParams().updated(changes, "--set")
+    except RovertrackError as err:
+        ap.error(str(err))
+    names, _, section = GROUPS[a.group]
     for n in names:  # simulate missing traverses before timing
         _traverses.ensure(n)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(a.jobs, max_tasks_per_child=1) as pool:
-        jobs = list(pool.map(_job, [(n, a.offset) for n in names]))
-    body = table(jobs, a.offset, time.perf_counter() - t0)
-    _sections.publish(body, a.output, SECTION, title=TITLE, command=COMMAND)
+        jobs = list(pool.map(_job, [(n, a.offset, changes) for n in names]))
+    body = table(jobs, a.offset, time.perf_counter() - t0, changes, a.group)
+    title, command = TITLE, COMMAND
+    if a.group != "benchmark":
+        title, command = f"{TITLE}: held-out and more seeds", f"{COMMAND} --group {a.group}"
+    _sections.publish(body, a.output, section, title=title, command=command)
     return 0
 
 
