@@ -91,6 +91,10 @@ def _seen(scene: Any, X: np.ndarray | None, m: Any) -> tuple[np.ndarray, bool]:
     return px, inside and bool(scene.renderer.visible(X[None], centre, tol_m=0.01)[0])
 
 
+def _simulate(name: str) -> str:
+    return str(_traverses.ensure(name))
+
+
 def _job(args: tuple[str, float, dict[str, Any]]) -> dict[str, Any]:
     import dataclasses
 
@@ -254,8 +258,9 @@ def main(argv: list[str] | None = None) -> int:
     except RovertrackError as err:
         ap.error(str(err))
     names, _, section = GROUPS[a.group]
-    for n in names:  # simulate missing traverses before timing
-        _traverses.ensure(n)
+    with ProcessPoolExecutor(a.jobs) as pool:  # simulate what is missing, before timing
+        for path in pool.map(_simulate, names):
+            print(f"traverse {path}", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(a.jobs, max_tasks_per_child=1) as pool:
         jobs = list(pool.map(_job, [(n, a.offset, changes) for n in names]))
