@@ -95,7 +95,7 @@ def _simulate(name: str) -> str:
     return str(_traverses.ensure(name))
 
 
-def _job(args: tuple[str, float, dict[str, Any]]) -> dict[str, Any]:
+def _job(args: tuple[str, float, Any]) -> dict[str, Any]:
     import dataclasses
 
     import cv2
@@ -103,11 +103,9 @@ def _job(args: tuple[str, float, dict[str, Any]]) -> dict[str, Any]:
     cv2.setNumThreads(1)
     from rovertrack.datasets import open_traverse
     from rovertrack.sim.scene import Scene
-    from rovertrack.tracking.params import TrackerParams
     from rovertrack.tracking.run import track_traverse
 
-    name, offset, changes = args
-    params = TrackerParams().updated(changes, "--set")
+    name, offset, params = args
     scene = Scene(_traverses.config(name))
     runs: list[dict[str, Any]] = []
     with open_traverse(_traverses.ensure(name)) as tr:
@@ -118,8 +116,8 @@ def _job(args: tuple[str, float, dict[str, Any]]) -> dict[str, Any]:
             key=lambda c: c.frame,
         )
         m0 = tr.camera_model(tr.capture(des.frame, des.camera), "world", "true")
-        later = [(c.frame, c.camera) for c in tr.captures if c.camera == des.camera]
-        models = {k: tr.camera_model(tr.capture(*k), "world", "true") for k in later}
+        stream = [(c.frame, c.camera) for c in tr.captures if c.camera == des.camera]
+        models = {k: tr.camera_model(tr.capture(*k), "world", "true") for k in stream}
         angles = 2 * math.pi * np.arange(DIRECTIONS) / DIRECTIONS
         shifts = [np.zeros(2)] + [offset * np.array([math.cos(a), math.sin(a)]) for a in angles]
         for shift in shifts:
@@ -166,12 +164,10 @@ def table(
     jobs: list[dict[str, Any]],
     offset: float,
     seconds: float,
-    changes: dict[str, Any] | None = None,
+    changes: list[str] | None = None,
     group: str = "benchmark",
 ) -> str:
-    what = "rovertrack" + (
-        f" ({', '.join(f'{k}={v}' for k, v in changes.items())})" if changes else ""
-    )
+    what = "rovertrack" + (f" ({', '.join(changes)})" if changes else "")
     lines = [
         f"{what} on {GROUPS[group][1]} (the tracking benchmark's traverses and noise), "
         f"each run from the designated pixel and from {DIRECTIONS} pixels {offset:g} px away "
@@ -242,20 +238,12 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if not a.offset > 0:
         ap.error(f"--offset: expected a number of pixels > 0, got {a.offset}")
-    import yaml
+    from rovertrack.errors import ConfigError
+    from rovertrack.tracking.params import load_params
 
-    from rovertrack.errors import RovertrackError
-    from rovertrack.tracking.params import TrackerParams
-
-    changes: dict[str, Any] = {}
-    for item in a.changes:
-        key, eq, value = item.partition("=")
-        if not eq:
-            ap.error(f"--set {item}: expected KEY=VALUE")
-        changes[key.strip()] = yaml.safe_load(value)
     try:
-        TrackerParams().updated(changes, "--set")
-    except RovertrackError as err:
+        params = load_params(overrides=a.changes)
+    except ConfigError as err:
         ap.error(str(err))
     names, _, section = GROUPS[a.group]
     with ProcessPoolExecutor(a.jobs) as pool:  # simulate what is missing, before timing
@@ -263,8 +251,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"traverse {path}", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(a.jobs, max_tasks_per_child=1) as pool:
-        jobs = list(pool.map(_job, [(n, a.offset, changes) for n in names]))
-    body = table(jobs, a.offset, time.perf_counter() - t0, changes, a.group)
+        jobs = list(pool.map(_job, [(n, a.offset, params) for n in names]))
+    body = table(jobs, a.offset, time.perf_counter() - t0, a.changes, a.group)
     title, command = TITLE, COMMAND
     if a.group != "benchmark":
         title, command = f"{TITLE}: held-out and more seeds", f"{COMMAND} --group {a.group}"

@@ -338,18 +338,15 @@ def surface_offset(
     depth = np.asarray(range_map, dtype=np.float64)
     X = np.asarray(target, dtype=np.float64).reshape(3)
 
-    def point(uv: FloatArray) -> FloatArray:
-        return _surface_point(model, depth, uv)
-
     px = np.asarray(pixel, dtype=np.float64).reshape(2)
     if not np.all(np.isfinite(px)):
         return SurfaceOffset(math.nan, math.nan)
-    offset = float(np.linalg.norm(point(px) - X))
+    offset = float(np.linalg.norm(_surface_point(model, depth, px) - X))
     q = np.asarray(model.project(X[None]), dtype=np.float64)[0]
     h = _NORMAL_STEP_PX
     step_u, step_v = np.array([h, 0.0]), np.array([0.0, h])
-    du = point(q + step_u) - point(q - step_u)
-    dv = point(q + step_v) - point(q - step_v)
+    du = _surface_point(model, depth, q + step_u) - _surface_point(model, depth, q - step_u)
+    dv = _surface_point(model, depth, q + step_v) - _surface_point(model, depth, q - step_v)
     n = np.cross(du, dv)
     o, _ = model.unproject(q[None])
     ray = X - o[0]
