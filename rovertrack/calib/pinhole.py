@@ -132,11 +132,21 @@ def _radial_limit(d: FloatArray) -> float:
     num = np.array([1.0, d[0], d[1], d[4]])
     den = np.array([1.0, d[5], d[6], d[7]])
     s = np.array([0.0, 1.0])
+
     # r g(r) with g = N(s)/D(s), s = r^2: d(r g)/dr = [(N + 2 s N') D - 2 s N D'] / D^2.
-    dfdr = npoly.polysub(
-        npoly.polymul(npoly.polyadd(num, 2.0 * npoly.polymul(s, npoly.polyder(num))), den),
-        2.0 * npoly.polymul(npoly.polymul(s, num), npoly.polyder(den)),
-    )
+    # Ascending coefficients: products are convolutions (npoly's own functions are typed too
+    # loosely for the type checker).
+    def add(a: FloatArray, b: FloatArray) -> FloatArray:
+        out = np.zeros(max(a.size, b.size))
+        out[: a.size] += a
+        out[: b.size] += b
+        return out
+
+    def der(a: FloatArray) -> FloatArray:
+        return np.asarray(a[1:] * np.arange(1, a.size), dtype=np.float64)
+
+    mul = np.convolve
+    dfdr = add(mul(add(num, 2.0 * mul(s, der(num))), den), -2.0 * mul(mul(s, num), der(den)))
     s_lim = min(_first_positive_root(c) for c in (num, den, dfdr))
     return float(np.sqrt(s_lim))
 

@@ -172,7 +172,7 @@ class Scene:
         for k, (T, pan, tilt) in enumerate(self.stops):
             for cam, instrument in INSTRUMENTS.items():
                 mast = cam.startswith("mast")
-                opts = {"site": 93, "drive": 100 + 10 * k} | label_options
+                opts: dict[str, Any] = {"site": 93, "drive": 100 + 10 * k} | label_options
                 extra = product_label(
                     self.model(k, cam), instrument=instrument,
                     time_s=10.0 * k + (0.0 if mast else 3.0), T_site_from_rover=T,
