@@ -31,6 +31,7 @@ import statistics
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -172,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
         _path(n)
     t0 = time.perf_counter()
     work = [(n, i, d) for i, n in enumerate(names) for d in range(args.draws)]
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+    with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as pool:
         rows = [r for job in pool.map(_job, work) for r in job]
     for r in rows:
         print(

@@ -40,6 +40,7 @@ import statistics
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -405,7 +406,7 @@ def bench(jobs: int) -> str:
         _traverses.ensure(n)
     todo = [(n, s, h) for s in SOURCES for h in HALF_SIZES for n in names]
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(jobs) as ex:
+    with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as ex:
         done = list(ex.map(_job, todo))
     wall = time.perf_counter() - t0
     lines = [
@@ -477,7 +478,7 @@ def bench(jobs: int) -> str:
         f"The line of sight to the target turns by {min(turn):.0f}-{max(turn):.0f} deg between "
         "the designation and the last mast image (true poses).",
     ]
-    with ProcessPoolExecutor(jobs) as ex:
+    with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as ex:
         resid = dict(zip(names, ex.map(_residual_job, names), strict=True))
     lines += [
         "",

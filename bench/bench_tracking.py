@@ -28,6 +28,7 @@ import sys
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -412,7 +413,7 @@ def main(argv: list[str] | None = None) -> int:
         work += [(n, "rovertrack") for n in _traverses.MORE]
         for n in _traverses.MORE:
             _traverses.ensure(n)
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+    with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as pool:
         jobs = list(pool.map(_job, work))
     for j in jobs:
         print(
