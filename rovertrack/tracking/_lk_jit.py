@@ -28,7 +28,15 @@ except ImportError:  # pragma: no cover - numba is a dependency; this keeps the 
     numba = None  # type: ignore[assignment]
     AVAILABLE = False
 
-__all__ = ["AVAILABLE", "compose_inverse", "corner_move", "evaluate", "level_arrays", "level_loop"]
+__all__ = [
+    "AVAILABLE",
+    "compose_inverse",
+    "corner_move",
+    "evaluate",
+    "level_arrays",
+    "level_loop",
+    "robust_step",
+]
 
 # Status codes of level_loop (lk.py turns them into its statuses).
 OK, OUTSIDE, SINGULAR, DIVERGED, DEGENERATE = 0, 1, 2, 3, 4
@@ -137,12 +145,70 @@ def _sample(img, mask, has_mask, mx, my, out, ok):  # type: ignore[no-untyped-de
 
 
 @_jit
+def robust_step(sd, warped, values, ok, cnt, c, rounds, min_rcond):  # type: ignore[no-untyped-def]
+    """Solve ``sd x = e`` (``e = warped - values``) over the ``ok`` rows by iteratively
+    reweighted least squares.
+
+    ``rounds`` reweightings after the plain least-squares solution: each residual ``r`` gets
+    Tukey's biweight ``(1 - (r / (c s))^2)^2`` (0 beyond ``c s``), ``s`` the residuals' robust
+    scale (1.4826 times their median absolute value). Returns (solvable, x).
+    """
+    n, ncol = sd.shape
+    e = np.zeros(n)
+    for i in range(n):
+        if ok[i]:
+            e[i] = float(warped[i]) - values[i]
+    wts = np.ones(n)
+    res = np.empty(cnt)
+    x = np.zeros(ncol)
+    for rd in range(rounds + 1):
+        Hm = np.zeros((ncol, ncol))
+        b = np.zeros(ncol)
+        for i in range(n):
+            if ok[i] and wts[i] > 0.0:
+                wi, ei = wts[i], e[i]
+                for r in range(ncol):
+                    sr = sd[i, r] * wi
+                    b[r] += sr * ei
+                    for q in range(r, ncol):
+                        Hm[r, q] += sr * sd[i, q]
+        for r in range(ncol):
+            for q in range(r):
+                Hm[r, q] = Hm[q, r]
+        ev = np.linalg.eigvalsh(Hm)
+        if not (ev[-1] > 0 and ev[0] / ev[-1] >= min_rcond):
+            return False, x
+        x = np.linalg.solve(Hm, b)
+        if rd == rounds:
+            break
+        k = 0
+        for i in range(n):
+            if ok[i]:
+                ri = e[i]
+                for q in range(ncol):
+                    ri -= sd[i, q] * x[q]
+                res[k] = ri
+                k += 1
+        s = max(1.4826 * np.median(np.abs(res[:k])), 1e-12)
+        k = 0
+        for i in range(n):
+            if ok[i]:
+                u = res[k] / (c * s)
+                wts[i] = (1.0 - u * u) ** 2 if abs(u) < 1.0 else 0.0
+                k += 1
+    return True, x
+
+
+@_jit
 def level_loop(  # type: ignore[no-untyped-def]
     img, mask, has_mask, grid, values, valid, n_valid, sd, h_inv, hessian, affine,
     offsets, has_offsets, start, half, max_iterations, eps, early, min_valid,
-    gain_lo, gain_hi, det_lo, det_hi, min_rcond,
+    gain_lo, gain_hi, det_lo, det_hi, min_rcond, robust, robust_rounds,
 ):  # fmt: skip
     """One level's iterations from ``start`` (a00, a01, a10, a11, t0, t1).
+
+    ``robust > 0``: each step is solved by iteratively reweighted least squares, Tukey's
+    biweight with that constant times the residuals' robust scale (:func:`robust_step`).
 
     Returns (status, warp (6-tuple), iterations, move): status OK with the level's last warp and
     the corner move from ``start``, or a failure code (the caller decides what it means).
@@ -167,25 +233,30 @@ def level_loop(  # type: ignore[no-untyped-def]
                 cnt += 1
         if cnt < min_valid:
             return OUTSIDE, w, it, move
-        b = np.zeros(ncol)
-        for i in range(n):
-            if ok[i]:
-                e = float(warped[i]) - values[i]
-                for c in range(ncol):
-                    b[c] += e * sd[i, c]
-        if cnt == n_valid:
-            x = h_inv @ b
-        else:
-            Hm = hessian.copy()
-            for i in range(n):
-                if valid[i] and not ok[i]:
-                    for r in range(ncol):
-                        for c in range(ncol):
-                            Hm[r, c] -= sd[i, r] * sd[i, c]
-            ev = np.linalg.eigvalsh(Hm)
-            if not (ev[-1] > 0 and ev[0] / ev[-1] >= min_rcond):
+        if robust > 0.0:
+            good, x = robust_step(sd, warped, values, ok, cnt, robust, robust_rounds, min_rcond)
+            if not good:
                 return SINGULAR, w, it, move
-            x = np.linalg.solve(Hm, b)
+        else:
+            b = np.zeros(ncol)
+            for i in range(n):
+                if ok[i]:
+                    e = float(warped[i]) - values[i]
+                    for c in range(ncol):
+                        b[c] += e * sd[i, c]
+            if cnt == n_valid:
+                x = h_inv @ b
+            else:
+                Hm = hessian.copy()
+                for i in range(n):
+                    if valid[i] and not ok[i]:
+                        for r in range(ncol):
+                            for c in range(ncol):
+                                Hm[r, c] -= sd[i, r] * sd[i, c]
+                ev = np.linalg.eigvalsh(Hm)
+                if not (ev[-1] > 0 and ev[0] / ev[-1] >= min_rcond):
+                    return SINGULAR, w, it, move
+                x = np.linalg.solve(Hm, b)
         gain = 1.0 + x[ncol - 2]
         if not math.isfinite(gain):
             return DIVERGED, w, it, move

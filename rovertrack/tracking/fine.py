@@ -21,6 +21,9 @@ robustly, with its context), :func:`refine` matches one small template
   matched where its own 3D point projects: the warp is ``A x + t + o(x)`` with ``o`` the
   non-affine part of the predicted motion (:func:`~rovertrack.tracking.relief.parallax_offsets`),
   ``t`` the target's pixel. Pixels of another surface (the ground behind a rim) are left out;
+* its steps are weighted by Tukey's biweight (``lk_fine_robust``;
+  :func:`~rovertrack.tracking.lk.track_affine`, ``robust``): pixels whose motion the relief
+  does not predict (another surface the stereo pair did not separate) lose their weight;
 * a refinement that fails (step limit, low ZNCC, too few pixels) keeps the large templates'
   answer;
 * with ``lk_fine_symmetric`` the answer is the mean of that forward match and a backward one:
@@ -338,6 +341,7 @@ def _match(
         step_limit_px=params.lk_fine_step_px,
         affine=False,
         offsets=offsets,
+        robust=params.lk_fine_robust,
     )
     if res.status != "ok" or not float(res.zncc) >= params.lk_fine_min_zncc:
         return None

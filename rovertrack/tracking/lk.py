@@ -33,6 +33,24 @@ One iteration at level ``k`` (template grid ``x``, image level ``I_k``, template
 4. ``W <- W o dW(dp)^-1``, until the update moves no template corner more than ``eps_px`` (at
    level 0; ``coarse_eps_px`` at the coarser levels, whose answer the next level refines).
 
+Robust weighting (``robust > 0``, off by default). A template that straddles a rock's rim holds
+pixels of the ground behind it, which move differently (parallax) from the target's; least
+squares lands between the two motions. With ``robust = c`` each Gauss-Newton step is solved by
+iteratively reweighted least squares instead: from the least-squares step, ``_ROBUST_ROUNDS``
+times, every valid pixel's residual ``r`` (of the linearised model, gain and bias included) gets
+Tukey's biweight ``(1 - (r / (c s))^2)^2``, zero beyond ``c s``, ``s = 1.4826 median |r|``, and
+the weighted normal equations are solved again (the precomputed Hessian no longer serves: it is
+summed with the weights at every step, which a 13x13 template's 4 columns make cheap). With one
+surface under the template the weights stay near 1 (``c = 4.685`` keeps 95 % of least squares'
+efficiency under Gaussian noise). A translation-only match follows the surface most of its pixels
+are on (``tests/tracking/test_lk.py``: a 21x21 template a quarter of which is ground moving
+1.8 px against the face ends 0.02 px from the face's motion, least squares 0.46 px); an affine
+warp can bend to fit both surfaces, and the biweight alone does not undo that (the same case,
+affine: 0.68 px, least squares 0.61 px). By default the tracker weighs its fine stage's
+translation-only match (``lk_fine_robust``), not its large affine templates (``lk_robust``,
+which costs ~0.2 ms a template): see :class:`~rovertrack.tracking.params.TrackerParams` for
+what each did on the simulated approaches.
+
 Step limit. The paper constrains "the change in parameters [...] to be within the theoretical
 limit of the matcher (at the highest pyramid level, with a two pixel difference as the
 derivative, this would be one pixel). If the drift is higher than anticipated, the previous
@@ -203,6 +221,9 @@ _NO_PAD = (0.0, 0.0, 0.0, 0.0)
 # The iterations run compiled (numba) when it is installed; set ROVERTRACK_LK_PYTHON=1 to run
 # the Python loop instead (the two agree to ~1e-4 px; tests/tracking/test_lk.py).
 _COMPILED = _lk_jit.AVAILABLE and not os.environ.get("ROVERTRACK_LK_PYTHON")
+# Reweightings of a robust step after its least-squares start (each sums and solves the
+# weighted normal equations again; the Gauss-Newton iterations reweight once more each step).
+_ROBUST_ROUNDS = 2
 
 
 def _all_inside(
@@ -261,6 +282,7 @@ def _solve(
     w: _Warp,
     affine: bool,
     offsets: _Offsets | None = None,
+    robust: float = 0.0,
 ) -> tuple[str, _Warp | None]:
     """One Gauss-Newton step: ("", dp) with dp = (p0 .. p5), or (failure status, None)."""
     warped, ok = _sample(lv, img, mask, w, offsets)
@@ -268,7 +290,12 @@ def _solve(
     n_valid = lv.n_valid if ok is lv.valid else int(np.count_nonzero(ok))
     if n_valid < max(_MIN_VALID_FRACTION * lv.valid.size, 9):
         return "outside_image", None
-    if n_valid == lv.n_valid:
+    if robust > 0:
+        solved = _robust_solve(sd[ok], (warped - lv.values)[ok], robust)
+        if solved is None:
+            return "singular", None
+        x = solved
+    elif n_valid == lv.n_valid:
         x = (h_inv @ ((warped - lv.values) @ sd)).tolist()
     else:
         e = np.where(ok, warped - lv.values, 0.0)
@@ -285,6 +312,26 @@ def _solve(
     if affine:
         return "", (x[0] / gain, x[1] / gain, x[2] / gain, x[3] / gain, x[4] / gain, x[5] / gain)
     return "", (0.0, 0.0, 0.0, 0.0, x[0] / gain, x[1] / gain)
+
+
+def _robust_solve(sd: FloatArray, e: FloatArray, c: float) -> list[float] | None:
+    """``sd x = e`` by iteratively reweighted least squares (Tukey's biweight, constant ``c``
+    times the residuals' robust scale; :func:`rovertrack.tracking._lk_jit.robust_step`), or
+    None when the weighted normal equations are singular."""
+    wts = np.ones(e.size)
+    x: FloatArray = np.zeros(sd.shape[1])
+    for rnd in range(_ROBUST_ROUNDS + 1):
+        sw = sd * wts[:, None]
+        H = sw.T @ sd
+        if _rcond(H) < _MIN_RCOND:
+            return None
+        x = np.asarray(np.linalg.solve(H, e @ sw), dtype=np.float64)
+        if rnd == _ROBUST_ROUNDS:
+            break
+        r = e - sd @ x
+        u = r / (c * max(1.4826 * float(np.median(np.abs(r))), 1e-12))
+        wts = np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
+    return list(x.tolist())
 
 
 def _evaluate(
@@ -316,12 +363,13 @@ def _level(
     max_iterations: int,
     eps: float,
     step_limit_px: float,
+    robust: float = 0.0,
 ) -> tuple[str, _Warp, int, float]:
     """One level's iterations from ``start``: (failure status or "", warp, iterations, move)."""
     w, move, it = start, 0.0, 0
     for _ in range(max_iterations):
         it += 1
-        status, dp = _solve(lv, img, mask, w, affine, offsets)
+        status, dp = _solve(lv, img, mask, w, affine, offsets, robust)
         if dp is None:
             return status, w, it, move
         new = _compose_inverse(w, dp)
@@ -365,6 +413,7 @@ def _level_compiled(
     max_iterations: int,
     eps: float,
     step_limit_px: float,
+    robust: float = 0.0,
 ) -> tuple[str, _Warp, int, float]:
     """:func:`_level` compiled (:mod:`rovertrack.tracking._lk_jit`), the same steps."""
     sd, h_inv, hessian = (
@@ -375,7 +424,7 @@ def _level_compiled(
         sd, h_inv, hessian, affine, *_offset_args(offsets), np.array(start), lv.half,
         max_iterations, eps, _EARLY_STOP * step_limit_px,
         float(max(_MIN_VALID_FRACTION * lv.valid.size, 9)), _GAIN_RANGE[0], _GAIN_RANGE[1],
-        _DET_RANGE[0], _DET_RANGE[1], _MIN_RCOND,
+        _DET_RANGE[0], _DET_RANGE[1], _MIN_RCOND, float(robust), _ROBUST_ROUNDS,
     )  # fmt: skip
     return _CODES[int(code)], tuple(float(v) for v in w), int(it), float(move)  # type: ignore[return-value]
 
@@ -407,6 +456,7 @@ def track_affine(
     step_limit_px: float = 1.0,
     affine: bool = True,
     offsets: ArrayLike | None = None,
+    robust: float = 0.0,
 ) -> LKResult:
     """Match ``template`` into an image pyramid from ``warp0``, coarse to fine.
 
@@ -439,6 +489,12 @@ def track_affine(
         pixels (``A x + t + o(x)``): the non-affine part of a predicted motion, e.g. a
         patch's parallax (:func:`~rovertrack.tracking.relief.parallax_offsets`). Coarser
         levels are matched without them (the fine stage's templates have one level).
+    robust : float
+        0: least squares. Else each step is solved by iteratively reweighted least squares
+        with Tukey's biweight, ``robust`` times the residuals' robust scale (4.685 keeps 95 %
+        of least squares' efficiency under Gaussian noise): pixels that the warp cannot
+        explain (another surface's motion behind a rim, a shadow's edge) lose their weight
+        instead of pulling the match; see the module docstring.
 
     Returns
     -------
@@ -472,6 +528,9 @@ def track_affine(
         if not (math.isfinite(eps) and eps > 0):
             msg = f"{name}: expected a positive number of pixels, got {eps}"
             raise ValueError(msg)
+    if not (math.isfinite(robust) and robust >= 0):
+        msg = f"robust: expected 0 (off) or a positive Tukey constant, got {robust}"
+        raise ValueError(msg)
     if not (step_limit_px > 0):
         msg = f"step_limit_px: expected a positive number of pixels, got {step_limit_px}"
         raise ValueError(msg)
@@ -507,8 +566,9 @@ def track_affine(
         offsets_k = off0 if k == 0 else None
         run_level = _level_compiled if _COMPILED else _level
         status, w, n_it, move = run_level(
-            lv, imgs[k], ms[k], start, affine, offsets_k, int(max_iterations), eps, step_limit_px
-        )
+            lv, imgs[k], ms[k], start, affine, offsets_k, int(max_iterations), eps, step_limit_px,
+            float(robust),
+        )  # fmt: skip
         iterations += n_it
         if status == "degenerate":
             return failure("diverged", f"level {k}: the warp degenerated", iterations)

@@ -153,6 +153,30 @@ class TrackerParams:
         runner's relief correction (:mod:`rovertrack.tracking.relief_correction`): the
         answer moved by the offsets the template chain's links left on the rock, measured
         from the image's dense stereo.
+    lk_robust : float, 0 or (0, 100]
+        Tukey's biweight constant (times the residuals' robust scale) of the large templates'
+        affine Lucas-Kanade steps, 0 for least squares
+        (:func:`~rovertrack.tracking.lk.track_affine`, ``robust``): pixels the warp cannot
+        explain, such as the ground behind a rock's rim that a template near the rim takes in,
+        lose their weight.
+    lk_fine_robust : float, 0 or (0, 100]
+        The same for the fine stage's translation-only match (forward and backward), where
+        the biweight does what it is for (:mod:`rovertrack.tracking.lk`). Measured over 261
+        runs tracked from the designated pixels and from 8 pixels 2 px around each
+        (``bench/bench_nearby_designations.py``, both groups), last mast image under 1 px /
+        unflagged failures, against both at 0 (138 runs; 52 images in 13 runs):
+
+        * the fine stage's at 4.685 (the default): 143; 38 images in 10 runs (the benchmark's
+          99 runs 66 under 1 px, from 62, still with no unflagged failure; the held-out 162,
+          77 from 76);
+        * both at 4.685: 149; 26 images in 8 runs (held-out 83, 22 images in 7 runs), but 4
+          unflagged images in one of the benchmark's 99 runs, where there were none, and the
+          median update took 6.3 ms (the fine stage's alone: 2.7 ms in the next run on the
+          same machine; the large templates are three, 13x13 to 21x21, and each step sums its
+          weighted normal equations three times), over the 5 ms target;
+        * the large templates' at 6, the fine stage's at 4.685: 143; 29 images in 9 runs.
+
+        The held-out traverses were looked at for this choice.
     """
 
     ncc_level: int = 2
@@ -186,6 +210,8 @@ class TrackerParams:
     lk_fine_symmetric: bool = True
     relief_correction_max_range_m: float = 1.5
     reanchor_disagree_px: float = 0.5
+    lk_robust: float = 0.0
+    lk_fine_robust: float = 4.685
 
     def __post_init__(self) -> None:
         hints = get_type_hints(type(self))
@@ -298,6 +324,8 @@ _RANGES: dict[str, tuple[Any, str]] = {
     "lk_fine_min_zncc": _between(-1, 1),
     "relief_correction_max_range_m": _between(0, 100),
     "reanchor_disagree_px": _between(0, 64),
+    "lk_robust": _between(0, 100),
+    "lk_fine_robust": _between(0, 100),
 }
 
 

@@ -488,6 +488,7 @@ class Tracker:
             "eps_px": _LK_EPS_PX,
             "step_limit_px": p.lk_step_limit_px,
             "affine": p.lk_affine,
+            "robust": p.lk_robust,
         }
         # A crop with every pixel valid needs no per-sample mask lookups.
         used = None if all(bool(m.all()) for m in masks) else masks

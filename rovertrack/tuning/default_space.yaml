@@ -38,6 +38,11 @@ lk_fine_min_zncc: {type: float, low: 0.6, high: 0.95}
 lk_relief: {type: categorical, choices: [true, false]}
 lk_fine_symmetric: {type: categorical, choices: [true, false]}
 
+# Tukey's biweight constant of the Lucas-Kanade steps (0: least squares), the large templates'
+# and the fine stage's.
+lk_robust: {type: categorical, choices: [0.0, 3.5, 4.685, 6.0, 8.0]}
+lk_fine_robust: {type: categorical, choices: [0.0, 3.5, 4.685, 6.0, 8.0]}
+
 # Checks and template policy: the 3D check's distance, and the re-anchor rules (new templates
 # when a singular value of the warp leaves [1 / reanchor_scale, reanchor_scale], or when the
 # refined ZNCC drops by reanchor_zncc_drop below the templates' first match or under

@@ -8,6 +8,7 @@ between the estimated and the true warp, level-0 pixels.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import cv2
@@ -308,6 +309,69 @@ def test_offsets_follow_a_non_affine_motion():
         track_affine(T, pyr, w0, offsets=d[:-1])
 
 
+def _two_surfaces(
+    rng: np.random.Generator, rim_px: float, front: np.ndarray, back: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A rock's face (columns left of ``rim_px`` past the centre) over the ground behind it:
+    the second image moves the face by ``front`` and the ground by ``back`` (parallax), the
+    rim with the face. Returns (first, second, centre)."""
+    face = texture("gravel")
+    ground = 0.8 * np.asarray(texture("grass"), dtype=np.float32)[: face.shape[0], : face.shape[1]]
+    c = np.array([256.0, 256.0])
+    cols = np.arange(face.shape[1], dtype=np.float64)[None, :]
+
+    def shifted(img: np.ndarray, d: np.ndarray) -> np.ndarray:
+        return warp_image(img, np.array([[1.0, 0.0, d[0]], [0.0, 1.0, d[1]]]))
+
+    first = np.where(cols < c[0] + rim_px, face, ground).astype(np.float32)
+    second = np.where(
+        cols < c[0] + rim_px + front[0], shifted(face, front), shifted(ground, back)
+    ).astype(np.float32)
+    return noisy(first, rng), noisy(second, rng), c
+
+
+@pytest.mark.parametrize("rim_px", [5.0, 6.0])
+def test_robust_follows_the_surface_most_pixels_are_on(rim_px: float) -> None:
+    """A 21x21 template a quarter or a fifth of whose pixels lie on the ground behind a rim,
+    which moves 1.8 px against the face: least squares lands between the two motions (0.46
+    and 0.24 px from the face's), the biweight on the face's (0.02 px). Translation only: an
+    affine warp bends to fit both surfaces (lk.py's docstring)."""
+    rng = np.random.default_rng(3)
+    front, back = np.array([0.6, 0.3]), np.array([-1.2, 0.6])
+    first, second, c = _two_surfaces(rng, rim_px, front, back)
+    T = make_template(first, c, 10, levels=2)
+    pyr, masks = build_pyramid(second, 2)
+    truth = c + front
+    plain = track_affine(T, pyr, start(c), masks=masks, affine=False)
+    robust = track_affine(T, pyr, start(c), masks=masks, affine=False, robust=4.685)
+    assert plain.ok and robust.ok
+    assert np.linalg.norm(plain.pixel - truth) > 0.2
+    assert np.linalg.norm(robust.pixel - truth) < 0.05
+
+
+def test_robust_recovers_a_known_affine_warp_as_least_squares_does() -> None:
+    """Without outliers the biweight changes nothing that matters: the known warp within
+    0.05 px, as least squares."""
+    rng = np.random.default_rng(5)
+    img = noisy(texture(), rng)
+    c = np.array([256.3, 250.6])
+    M = affine_about(c, 2.0, 1.05, 0.02, np.array([0.7, -0.4]))
+    pyr, masks = build_pyramid(noisy(warp_image(img, M), rng), 2)
+    T = make_template(img, c, 10, levels=2)
+    res = track_affine(T, pyr, start(c), masks=masks, robust=4.685)
+    assert res.ok
+    assert corner_error(res.warp, true_warp(M, c), 10) < 0.05
+
+
+def test_robust_bad_values() -> None:
+    img = texture()
+    T = make_template(img, np.array([256.0, 256.0]), 6, levels=1)
+    pyr, _ = build_pyramid(img, 1)
+    for bad in (-1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="robust"):
+            track_affine(T, pyr, start(np.array([256.0, 256.0])), robust=bad)
+
+
 def test_template_without_pixels():
     tex = texture()
     T = make_template(tex, np.array([200.0, 200.0]), 6, levels=2)
@@ -401,7 +465,8 @@ def test_the_bounding_box_test_never_accepts_a_sample_the_exact_test_rejects() -
     for _ in range(3000):
         A = np.eye(2) + rng.normal(0.0, 0.15, (2, 2))
         t = rng.uniform(-2.0, 66.0, 2)
-        w = (*A.ravel().tolist(), *t.tolist())
+        a00, a01, a10, a11 = (float(v) for v in A.ravel())
+        w = (a00, a01, a10, a11, float(t[0]), float(t[1]))
         o = rng.normal(0.0, 0.5, (2, lv.grid_u.size)).astype(np.float32)
         pad = (float(o[0].min()), float(o[0].max()), float(o[1].min()), float(o[1].max()))
         mx = (w[0] * lv.grid_u + w[1] * lv.grid_v + np.float32(w[4]) + o[0]).astype(np.float32)
@@ -449,6 +514,8 @@ def test_the_compiled_iterations_are_the_python_ones(monkeypatch: pytest.MonkeyP
         ((T, pyr, start(c + np.array([4.0, 0.0]))), {"step_limit_px": 0.3}),  # step-limited
         ((T, pyr, start(np.array([3.0, 3.0]))), {}),  # mostly off the image
         ((T.finest(), pyr[:1], start(c)), {"max_iterations": 2}),
+        ((T, pyr, start(c)), {"robust": 4.685, "masks": masks}),
+        ((T, pyr, start(c)), {"robust": 3.0, "affine": False, "offsets": offsets}),
     ]
     for args, kwargs in cases:
         fast, slow = _both(monkeypatch, *args, **kwargs)
