@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from rovertrack.calib.base import CameraModel, FloatArray, Fov, as_vector3
 from rovertrack.errors import CalibrationError, ShapeError
@@ -101,6 +101,16 @@ class JplLinearPart:
     def vs(self) -> float:
         """Vertical focal length, pixels per unit tangent."""
         return float(np.linalg.norm(np.cross(self._a_unit, self.v)))
+
+
+# A point whose distance in front of the camera's plane is under this fraction of its distance
+# from the centre is on the plane (rounding leaves it +-1e-17 of it, a pixel at 1e20).
+_PLANE_TOL = 1e-12
+
+
+def _in_front(d: FloatArray, z: FloatArray) -> NDArray[np.bool_]:
+    """Which rays ``d`` from the centre (``z = d . a``) point in front of the camera."""
+    return np.asarray(z > _PLANE_TOL * np.linalg.norm(d, axis=1), dtype=np.bool_)
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -236,13 +246,13 @@ class CAHV(JplLinearPart, CameraModel):
         z = d @ self.a
         with np.errstate(divide="ignore", invalid="ignore"):
             uv = np.stack([d @ self.h, d @ self.v], axis=1) / z[:, None]
-        uv[~(z > 0)] = np.nan
+        uv[~_in_front(d, z)] = np.nan
         return uv
 
     def _project_jacobian(self, p: FloatArray) -> tuple[FloatArray, FloatArray]:
         d = p - self.c
         z = d @ self.a
-        bad = ~(z > 0)
+        bad = ~_in_front(d, z)
         with np.errstate(divide="ignore", invalid="ignore"):
             uv = np.stack([d @ self.h, d @ self.v], axis=1) / z[:, None]
             jac = np.stack(
