@@ -154,20 +154,21 @@ level) is retried at level 0 alone from the NCC answer.
 
 Speed
 -----
-Only a crop of each image around the search window (plus the templates' reach) is normalised
-and filtered into a pyramid, never the whole image, and the Lucas-Kanade iterations, the
-template levels' preparation (:mod:`rovertrack.tracking._lk_jit`) and the relief's per-pixel
-disparity fits (:mod:`rovertrack.tracking._relief_jit`) run compiled. On the benchmark
-(1024x1024, one core, two jobs at a time on this shared two-core machine) an update took
-2.9-4.1 ms median over the last three runs (mean 4.3-5.0 ms), CSRT 27.4-28.2 ms in the same
-runs; the machine's speed varies by 30-40 % over an hour (CSRT took 27-40 ms across runs). Back
-to back on the same traverses, the compiled iterations took the median from 6.0 to 3.9 ms (LK
-2.5 -> 1.3 ms); the compiled relief fits and template levels took the mean from 8.0 ms (the
-runs before them) to 4.3-5.0 ms. The relief under a new fine template, at the designation and
-at re-anchors (~45 % of the updates), adds ~2 ms median to those (7 ms before it was compiled:
-the centre's stereo match and the per-pixel disparities; the partner image, the pair's models
-and the rectified pair are the runner's, shared with its 3D check, which is not counted
-either), and a re-anchor's templates ~1 ms; the median update is one without them.
+Only a crop of each image around the search window (plus the templates' reach) is normalised and
+filtered into a pyramid, never the whole image, and the Lucas-Kanade iterations, the template
+levels' preparation (:mod:`rovertrack.tracking._lk_jit`) and the relief's per-pixel disparity
+fits (:mod:`rovertrack.tracking._relief_jit`) run compiled. On the benchmark (1024x1024, one
+core, two jobs at a time on this shared two-core machine) an update took 2.9-4.1 ms median over
+three runs (mean 4.3-5.0 ms), CSRT 27.4-28.2 ms in the same runs (with the fine stage's biweight
+since: 3.2 ms, mean 4.7 ms, CSRT 27.2 ms); the machine's speed varies by 30-40 % over an hour
+(CSRT took 27-40 ms across runs). Back to back on the same traverses, the compiled iterations
+took the median from 6.0 to 3.9 ms (LK 2.5 -> 1.3 ms); the compiled relief fits and template
+levels took the mean from 8.0 ms (the runs before them) to 4.3-5.0 ms. The relief under a new
+fine template, at the designation and at re-anchors (~45 % of the updates), adds ~2 ms median to
+those (7 ms before it was compiled: the centre's stereo match and the per-pixel disparities; the
+partner image, the pair's models and the rectified pair are the runner's, shared with its 3D
+check, which is not counted either), and a re-anchor's templates ~1 ms; the median update is one
+without them.
 """
 
 from __future__ import annotations
