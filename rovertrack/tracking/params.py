@@ -176,7 +176,12 @@ class TrackerParams:
           weighted normal equations three times), over the 5 ms target;
         * the large templates' at 6, the fine stage's at 4.685: 143; 29 images in 9 runs.
 
-        The held-out traverses were looked at for this choice.
+        Under other draws of the sensor noise (``bench/bench_noise_draws.py``, the benchmark's
+        11 traverses x 5 and the 18 others x 3, 109 runs, same machine) the fine stage's at
+        4.685 did a little worse: 63 under 1 px against 65, one unflagged image (none), 96
+        flagged failures on the 54 held-out runs against 81. Over all 370 runs: 206 under 1 px
+        against 203, 39 unflagged images against 52. The held-out traverses were looked at for
+        this choice.
     """
 
     ncc_level: int = 2
