@@ -145,6 +145,14 @@ def _sample(img, mask, has_mask, mx, my, out, ok):  # type: ignore[no-untyped-de
 
 
 @_jit
+def _conditioned(H, min_rcond):  # type: ignore[no-untyped-def]
+    """Whether the symmetric normal matrix ``H`` is positive definite with its smallest over
+    largest eigenvalue at least ``min_rcond`` (as ``lk_template._rcond`` judges it)."""
+    ev = np.linalg.eigvalsh(H)
+    return ev[-1] > 0 and ev[0] / ev[-1] >= min_rcond
+
+
+@_jit
 def robust_step(sd, warped, values, ok, cnt, c, rounds, min_rcond):  # type: ignore[no-untyped-def]
     """Solve ``sd x = e`` (``e = warped - values``) over the ``ok`` rows by iteratively
     reweighted least squares.
@@ -175,8 +183,7 @@ def robust_step(sd, warped, values, ok, cnt, c, rounds, min_rcond):  # type: ign
         for r in range(ncol):
             for q in range(r):
                 Hm[r, q] = Hm[q, r]
-        ev = np.linalg.eigvalsh(Hm)
-        if not (ev[-1] > 0 and ev[0] / ev[-1] >= min_rcond):
+        if not _conditioned(Hm, min_rcond):
             return False, x
         x = np.linalg.solve(Hm, b)
         if rd == rounds:
@@ -253,8 +260,7 @@ def level_loop(  # type: ignore[no-untyped-def]
                         for r in range(ncol):
                             for c in range(ncol):
                                 Hm[r, c] -= sd[i, r] * sd[i, c]
-                ev = np.linalg.eigvalsh(Hm)
-                if not (ev[-1] > 0 and ev[0] / ev[-1] >= min_rcond):
+                if not _conditioned(Hm, min_rcond):
                     return SINGULAR, w, it, move
                 x = np.linalg.solve(Hm, b)
         gain = 1.0 + x[ncol - 2]

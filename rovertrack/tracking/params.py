@@ -153,13 +153,13 @@ class TrackerParams:
         runner's relief correction (:mod:`rovertrack.tracking.relief_correction`): the
         answer moved by the offsets the template chain's links left on the rock, measured
         from the image's dense stereo.
-    lk_robust : float, 0 or (0, 100]
+    lk_robust : float, [0, 100]
         Tukey's biweight constant (times the residuals' robust scale) of the large templates'
         affine Lucas-Kanade steps, 0 for least squares
         (:func:`~rovertrack.tracking.lk.track_affine`, ``robust``): pixels the warp cannot
         explain, such as the ground behind a rock's rim that a template near the rim takes in,
         lose their weight.
-    lk_fine_robust : float, 0 or (0, 100]
+    lk_fine_robust : float, [0, 100]
         The same for the fine stage's translation-only match (forward and backward), where
         the biweight does what it is for (:mod:`rovertrack.tracking.lk`). Measured over 261
         runs tracked from the designated pixels and from 8 pixels 2 px around each
