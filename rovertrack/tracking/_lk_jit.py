@@ -153,23 +153,24 @@ def _conditioned(H, min_rcond):  # type: ignore[no-untyped-def]
 
 
 @_jit
-def robust_step(sd, warped, values, ok, cnt, c, rounds, min_rcond):  # type: ignore[no-untyped-def]
-    """Solve ``sd x = e`` (``e = warped - values``) over the ``ok`` rows by iteratively
-    reweighted least squares.
+def robust_step(sd, warped, values, ok, cnt, c, rounds, min_rcond, wts):  # type: ignore[no-untyped-def]
+    """Solve ``sd x = e`` (``e = warped - values``) over the ``ok`` rows by weighted least
+    squares, from the weights ``wts`` (one per row, updated in place).
 
-    ``rounds`` reweightings after the plain least-squares solution: each residual ``r`` gets
-    Tukey's biweight ``(1 - (r / (c s))^2)^2`` (0 beyond ``c s``), ``s`` the residuals' robust
-    scale (1.4826 times their median absolute value). Returns (solvable, x).
+    After each weighted solution every ``ok`` row's residual ``r`` gets Tukey's biweight
+    ``(1 - (r / (c s))^2)^2`` (0 beyond ``c s``), ``s`` the residuals' robust scale (1.4826
+    times their median absolute value): ``rounds`` more solutions with those weights, and the
+    last weights are left in ``wts`` for the caller's next Gauss-Newton step. Returns
+    (solvable, x).
     """
     n, ncol = sd.shape
     e = np.zeros(n)
     for i in range(n):
         if ok[i]:
             e[i] = float(warped[i]) - values[i]
-    wts = np.ones(n)
     res = np.empty(cnt)
     x = np.zeros(ncol)
-    for rd in range(rounds + 1):
+    for _ in range(rounds + 1):
         Hm = np.zeros((ncol, ncol))
         b = np.zeros(ncol)
         for i in range(n):
@@ -186,8 +187,6 @@ def robust_step(sd, warped, values, ok, cnt, c, rounds, min_rcond):  # type: ign
         if not _conditioned(Hm, min_rcond):
             return False, x
         x = np.linalg.solve(Hm, b)
-        if rd == rounds:
-            break
         k = 0
         for i in range(n):
             if ok[i]:
@@ -214,8 +213,10 @@ def level_loop(  # type: ignore[no-untyped-def]
 ):  # fmt: skip
     """One level's iterations from ``start`` (a00, a01, a10, a11, t0, t1).
 
-    ``robust > 0``: each step is solved by iteratively reweighted least squares, Tukey's
-    biweight with that constant times the residuals' robust scale (:func:`robust_step`).
+    ``robust > 0``: each step is solved by weighted least squares, Tukey's biweight with that
+    constant times the robust scale of the previous step's residuals (unit weights at the
+    level's first step; ``robust_rounds`` more reweightings within each step:
+    :func:`robust_step`).
 
     Returns (status, warp (6-tuple), iterations, move): status OK with the level's last warp and
     the corner move from ``start``, or a failure code (the caller decides what it means).
@@ -227,6 +228,7 @@ def level_loop(  # type: ignore[no-untyped-def]
     warped = np.empty(n, dtype=np.float32)
     ok = np.empty(n, dtype=np.bool_)
     ncol = sd.shape[1]
+    wts = np.ones(n)
     move = 0.0
     it = 0
     for _ in range(max_iterations):
@@ -241,7 +243,9 @@ def level_loop(  # type: ignore[no-untyped-def]
         if cnt < min_valid:
             return OUTSIDE, w, it, move
         if robust > 0.0:
-            good, x = robust_step(sd, warped, values, ok, cnt, robust, robust_rounds, min_rcond)
+            good, x = robust_step(
+                sd, warped, values, ok, cnt, robust, robust_rounds, min_rcond, wts
+            )
             if not good:
                 return SINGULAR, w, it, move
         else:
@@ -279,7 +283,8 @@ def level_loop(  # type: ignore[no-untyped-def]
         step = _corner_move(half, w, new)
         w = new
         move = _corner_move(half, start, w)
-        if step < eps or move > early:
+        # A robust level converges on a weighted step (its first has unit weights).
+        if (step < eps and (robust <= 0.0 or it > 1)) or move > early:
             break
     return OK, w, it, move
 

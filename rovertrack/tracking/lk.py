@@ -35,21 +35,27 @@ One iteration at level ``k`` (template grid ``x``, image level ``I_k``, template
 
 Robust weighting (``robust > 0``, off by default). A template that straddles a rock's rim holds
 pixels of the ground behind it, which move differently (parallax) from the target's; least
-squares lands between the two motions. With ``robust = c`` each Gauss-Newton step is solved by
-iteratively reweighted least squares instead: from the least-squares step, ``_ROBUST_ROUNDS``
-times, every valid pixel's residual ``r`` (of the linearised model, gain and bias included) gets
-Tukey's biweight ``(1 - (r / (c s))^2)^2``, zero beyond ``c s``, ``s = 1.4826 median |r|``, and
-the weighted normal equations are solved again (the precomputed Hessian no longer serves: it is
-summed with the weights at every step, which a 13x13 template's 4 columns make cheap). With one
-surface under the template the weights stay near 1 (``c = 4.685`` keeps 95 % of least squares'
-efficiency under Gaussian noise). A translation-only match follows the surface most of its pixels
-are on (``tests/tracking/test_lk.py``: a 21x21 template a quarter of which is ground moving
-1.8 px against the face ends 0.02 px from the face's motion, least squares 0.46 px); an affine
-warp can bend to fit both surfaces, and the biweight alone does not undo that (the same case,
-affine: 0.68 px, least squares 0.61 px). By default the tracker weighs its fine stage's
-translation-only match (``lk_fine_robust``), not its large affine templates (``lk_robust``,
-which costs ~0.2 ms a template): see :class:`~rovertrack.tracking.params.TrackerParams` for
-what each did on the simulated approaches.
+squares lands between the two motions. With ``robust = c`` the Gauss-Newton steps are weighted
+(iteratively reweighted least squares interleaved with the iterations, an M-estimator of the
+warp): after each step every valid pixel's residual ``r`` (of the linearised model, gain and
+bias included) gets Tukey's biweight ``(1 - (r / (c s))^2)^2``, zero beyond ``c s``,
+``s = 1.4826 median |r|``, and the next step solves the normal equations with those weights
+(the precomputed Hessian no longer serves: they are summed with the weights at every step).
+A level's first step has unit weights (least squares), and a robust level only converges on a
+weighted step. With one surface under the template the weights stay near 1 (``c = 4.685`` keeps
+95 % of least squares' efficiency under Gaussian noise). A translation-only match follows the
+surface most of its pixels are on (``tests/tracking/test_lk.py``: a 21x21 template a quarter of
+which is ground moving 1.8 px against the face ends 0.06 px from the face's motion, least
+squares 0.46 px); an affine warp can bend to fit both surfaces, and the biweight alone does not
+undo that (the same case, affine: 0.75 px, least squares 0.61 px). One weighted solution per
+step (``_ROBUST_ROUNDS = 0``) costs about twice least squares a call (an affine template at level
+0, compiled: 77 us against 38 us at 13x13, 141 us against 79 us at 21x21); re-solving each step
+from least squares with two reweightings, as an earlier version did, cost 119 us and 256 us,
+and stopped short of the estimator's own answer (0.02 px in the case above, where the
+M-estimate is 0.06 px). By default the tracker weighs its fine stage's
+translation-only match (``lk_fine_robust``), not its large affine templates (``lk_robust``):
+see :class:`~rovertrack.tracking.params.TrackerParams` for what each did on the simulated
+approaches.
 
 Step limit. The paper constrains "the change in parameters [...] to be within the theoretical
 limit of the matcher (at the highest pyramid level, with a two pixel difference as the
@@ -221,9 +227,10 @@ _NO_PAD = (0.0, 0.0, 0.0, 0.0)
 # The iterations run compiled (numba) when it is installed; set ROVERTRACK_LK_PYTHON=1 to run
 # the Python loop instead (the two agree to ~1e-4 px; tests/tracking/test_lk.py).
 _COMPILED = _lk_jit.AVAILABLE and not os.environ.get("ROVERTRACK_LK_PYTHON")
-# Reweightings of a robust step after its least-squares start (each sums and solves the
-# weighted normal equations again; the Gauss-Newton iterations reweight once more each step).
-_ROBUST_ROUNDS = 2
+# Reweightings within one robust step (each sums and solves the weighted normal equations
+# again). 0: each Gauss-Newton step is one weighted solve, its weights from the previous
+# step's residuals, which converges to the same estimate at a third of the cost.
+_ROBUST_ROUNDS = 0
 
 
 def _all_inside(
@@ -283,18 +290,22 @@ def _solve(
     affine: bool,
     offsets: _Offsets | None = None,
     robust: float = 0.0,
+    wts: FloatArray | None = None,
 ) -> tuple[str, _Warp | None]:
-    """One Gauss-Newton step: ("", dp) with dp = (p0 .. p5), or (failure status, None)."""
+    """One Gauss-Newton step: ("", dp) with dp = (p0 .. p5), or (failure status, None).
+
+    ``robust > 0``: weighted by ``wts`` (one per template pixel), which the step updates in
+    place from its own residuals for the next step (:func:`_robust_solve`)."""
     warped, ok = _sample(lv, img, mask, w, offsets)
     sd, h_inv = (lv.sd, lv.h_inv[0]) if affine else (lv.sd_t, lv.h_inv[1])
     n_valid = lv.n_valid if ok is lv.valid else int(np.count_nonzero(ok))
     if n_valid < max(_MIN_VALID_FRACTION * lv.valid.size, 9):
         return "outside_image", None
-    if robust > 0:
-        solved = _robust_solve(sd[ok], (warped - lv.values)[ok], robust)
+    if robust > 0 and wts is not None:
+        solved = _robust_solve(sd[ok], (warped - lv.values)[ok], robust, wts[ok])
         if solved is None:
             return "singular", None
-        x = solved
+        x, wts[ok] = solved
     elif n_valid == lv.n_valid:
         x = (h_inv @ ((warped - lv.values) @ sd)).tolist()
     else:
@@ -314,24 +325,24 @@ def _solve(
     return "", (0.0, 0.0, 0.0, 0.0, x[0] / gain, x[1] / gain)
 
 
-def _robust_solve(sd: FloatArray, e: FloatArray, c: float) -> list[float] | None:
-    """``sd x = e`` by iteratively reweighted least squares (Tukey's biweight, constant ``c``
-    times the residuals' robust scale; :func:`rovertrack.tracking._lk_jit.robust_step`), or
-    None when the weighted normal equations are singular."""
-    wts = np.ones(e.size)
+def _robust_solve(
+    sd: FloatArray, e: FloatArray, c: float, wts: FloatArray
+) -> tuple[list[float], FloatArray] | None:
+    """``sd x = e`` by least squares weighted by ``wts``, and the weights its residuals give
+    (Tukey's biweight, constant ``c`` times their robust scale), ``_ROBUST_ROUNDS`` times more
+    (:func:`rovertrack.tracking._lk_jit.robust_step`): (x, the new weights), or None when the
+    weighted normal equations are singular."""
     x: FloatArray = np.zeros(sd.shape[1])
-    for rnd in range(_ROBUST_ROUNDS + 1):
+    for _ in range(_ROBUST_ROUNDS + 1):
         sw = sd * wts[:, None]
         H = sw.T @ sd
         if _rcond(H) < _MIN_RCOND:
             return None
         x = np.asarray(np.linalg.solve(H, e @ sw), dtype=np.float64)
-        if rnd == _ROBUST_ROUNDS:
-            break
         r = e - sd @ x
         u = r / (c * max(1.4826 * float(np.median(np.abs(r))), 1e-12))
         wts = np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
-    return list(x.tolist())
+    return list(x.tolist()), wts
 
 
 def _evaluate(
@@ -367,9 +378,10 @@ def _level(
 ) -> tuple[str, _Warp, int, float]:
     """One level's iterations from ``start``: (failure status or "", warp, iterations, move)."""
     w, move, it = start, 0.0, 0
+    wts = np.ones(lv.valid.size)
     for _ in range(max_iterations):
         it += 1
-        status, dp = _solve(lv, img, mask, w, affine, offsets, robust)
+        status, dp = _solve(lv, img, mask, w, affine, offsets, robust, wts)
         if dp is None:
             return status, w, it, move
         new = _compose_inverse(w, dp)
@@ -379,7 +391,8 @@ def _level(
         step = _corner_move(lv.half, w, new)
         w = new
         move = _corner_move(lv.half, start, w)
-        if step < eps or move > _EARLY_STOP * step_limit_px:
+        # A robust level converges on a weighted step (its first has unit weights).
+        if (step < eps and (robust <= 0 or it > 1)) or move > _EARLY_STOP * step_limit_px:
             break
     return "", w, it, move
 
