@@ -28,7 +28,12 @@ and then, for every new image and the prediction of the target's pixel there
    ``lk_fine_symmetric`` its answer averages that match and the backward one (the new image's
    patch matched into the anchor image);
 4. **status**: LK ok -> ``"tracked"``; LK failed but NCC ok -> ``"fallback"`` with the NCC pixel
-   and LK's reason; NCC failed -> ``"lost"`` with NCC's reason.
+   and LK's reason; NCC failed -> ``"lost"`` with NCC's reason. A coarse peak under
+   ``ncc_min_score`` but at least ``ncc_verify_min_score`` is refined all the same and kept
+   (``"tracked"``, reason ``"low_ncc_verified"``) only when Lucas-Kanade verifies it, its ZNCC
+   at least ``ncc_verify_min_zncc``; otherwise the image is ``"lost"``
+   (``ncc_below_threshold``), never a fallback at that peak. This is how a target whose context
+   a moving sun has changed is re-acquired (:class:`TrackerParams`, ``ncc_verify_min_score``).
 
 Saturated pixels (``>= saturation``) and pixels outside a caller's mask are invalid in both the
 NCC and the LK stage; where one is invalid in one image only within the templates' reach, both
@@ -742,19 +747,29 @@ class Tracker:
                 (half[0] / 2**L, half[1] / 2**L),
                 image_mask=masks[L],
                 template_mask=tmask,
-                min_score=p.ncc_min_score,
+                min_score=min(p.ncc_min_score, p.ncc_verify_min_score),
                 ambiguity_margin=p.ncc_ambiguity_margin,
             )
 
+        def good(m: Any) -> bool:
+            return bool(m.status == "ok" and m.score >= p.ncc_min_score)
+
         match = coarse(A_pred)
-        if match.status != "ok" and A_other is not None:
+        if not good(match) and A_other is not None:
             # The other linear map (see above) may be the one that matches.
             other = coarse(A_other)
-            if other.status == "ok":
+            if other.status == "ok" and (match.status != "ok" or other.score > match.score):
                 match, A_pred, A_other = other, A_other, A_pred
         timings["ncc"] = 1e3 * (time.perf_counter() - t)
         if match.status != "ok":
             return done("lost", match.reason or "ncc_failed", lost_state, ncc_score=match.score)
+        # A peak under ncc_min_score (but at least ncc_verify_min_score) is refined, and kept
+        # only when Lucas-Kanade verifies it (module docstring: re-acquisition).
+        low = not good(match)
+
+        def unverified() -> TrackResult:
+            return done("lost", "ncc_below_threshold", lost_state, ncc_score=match.score)
+
         ncc_local = np.asarray(from_level(match.pixel, L), dtype=np.float64)
         ncc_px = ncc_local + origin
 
@@ -782,6 +797,8 @@ class Tracker:
             )
         timings["lk"] = 1e3 * (time.perf_counter() - t)
         warp0 = np.hstack([A_pred, ncc_px[:, None]])
+        if low and (W is None or not zncc >= p.ncc_verify_min_zncc):
+            return unverified()
         if W is None:
             return done(
                 "fallback",
@@ -795,6 +812,8 @@ class Tracker:
 
         W[:, 2] += origin
         notes = ["reacquired"] if state.lost else []
+        if low:
+            notes.append("low_ncc_verified")
         A_new = W[:, :2].copy()
         ref = zncc if math.isnan(state.zncc_ref) else state.zncc_ref
         faded = zncc < ref - p.reanchor_zncc_drop or zncc < p.reanchor_min_zncc

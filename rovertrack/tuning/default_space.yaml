@@ -13,6 +13,10 @@ ncc_level: {type: int, low: 0, high: 2}
 ncc_template_half_px: {type: int, low: 8, high: 40}
 ncc_min_score: {type: float, low: 0.3, high: 0.85}
 ncc_ambiguity_margin: {type: float, low: 0.0, high: 0.15}
+# A peak under ncc_min_score but at least ncc_verify_min_score is kept only when Lucas-Kanade
+# verifies it (its ZNCC at least ncc_verify_min_zncc); at or over ncc_min_score: off.
+ncc_verify_min_score: {type: float, low: 0.3, high: 0.85}
+ncc_verify_min_zncc: {type: float, low: 0.8, high: 0.99}
 
 # Search window: Mahalanobis radius of the prediction ellipse, and the smallest half window.
 n_sigma: {type: float, low: 2.0, high: 5.0}

@@ -299,6 +299,44 @@ def test_expected_warp_carries_a_rotation_the_scale_alone_misses(
         with_warp.update(img, pred, frame=2, camera="cam", expected_warp=np.eye(3))
 
 
+def _context_replaced(base: NDArray[np.float32]) -> NDArray[np.float32]:
+    """Frame 1 with the coarse template's context (a 41x41 box around the target) replaced
+    by unrelated texture, the 27x27 box the Lucas-Kanade templates see kept: the coarse peak
+    falls to ~0.5, under ncc_min_score."""
+    img = frame(base, 1)
+    u, v = (round(x) for x in TARGETS[1])
+    keep = img[v - 13 : v + 14, u - 13 : u + 14].copy()
+    img[v - 20 : v + 21, u - 20 : u + 21] = texture(np.random.default_rng(99))[:41, :41]
+    img[v - 13 : v + 14, u - 13 : u + 14] = keep
+    return img
+
+
+def test_a_low_coarse_peak_is_kept_only_when_lucas_kanade_verifies_it(
+    base: NDArray[np.float32],
+) -> None:
+    img = _context_replaced(base)
+    p = TrackerParams()
+    t = Tracker(p)
+    t.start(base, P0)
+    r = t.update(img, prediction(1), frame=1, camera="cam")
+    assert p.ncc_verify_min_score <= r.ncc_score < p.ncc_min_score
+    assert r.status == "tracked" and r.reasons[0] == "low_ncc_verified", r.reason
+    assert r.lk_zncc >= p.ncc_verify_min_zncc
+    assert float(np.hypot(*(r.pixel - TARGETS[1]))) < 0.1
+    # Unverified (the refinement's ZNCC under the bound) or with the rule off (the lower
+    # bound at ncc_min_score): lost, never a fallback at the low peak.
+    changes: list[dict[str, Any]] = [
+        {"ncc_verify_min_zncc": 0.999},
+        {"ncc_verify_min_score": p.ncc_min_score},
+    ]
+    for change in changes:
+        t = Tracker(p.updated(change, "test"))
+        t.start(base, P0)
+        r = t.update(img, prediction(1), frame=1, camera="cam")
+        assert (r.status, r.reason) == ("lost", "ncc_below_threshold"), change
+        assert np.all(np.isnan(r.pixel)) and r.ncc_score < p.ncc_min_score
+
+
 def test_appearance_change_recuts_the_ncc_template(base: NDArray[np.float32]) -> None:
     # The same geometry, but a shadow falls over the target's context (a moving sun): still
     # tracked; the coarse NCC's template, whose score fell below the bound, is re-cut from this
