@@ -6,8 +6,11 @@ up to 4 % scale, 1 % shear) and a shift of up to 60 px, with fresh noise. Per tr
 :func:`build_pyramid` (3 levels) of the new image; :func:`ncc_search` at level 2 of a 49x49
 (level-0) template over a 400x400 and an 800x800 level-0 window, without and with an image mask
 (5 % of the pixels masked at random blocks, so the masked path runs); :func:`make_template`;
-:func:`track_affine` from the NCC answer for 21x21, 31x31 and 41x41 templates, 3 levels,
-default options (the tracker's three template sizes), without and with masks. Times are the
+:func:`track_affine` from the NCC answer for the tracker's template sizes and levels
+(``TrackerParams``: 13x13, 17x17 and 21x21, 2 levels), affine, without and with masks, and
+with the steps weighted by Tukey's biweight (``robust=4.685``, ``lk_robust``); then the fine
+stage's match (its 13x13 template at level 0, translation only, from the 21x21 answer moved by
+0.4 px), by least squares and by the biweight (``lk_fine_robust``). Times are the
 median (and p90) over trials of the median of repeated calls, milliseconds; OpenCV and BLAS are
 limited to one thread. The accuracy column is the largest template-corner error of the final
 warp against the true warp (level-0 px).
@@ -44,13 +47,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rovertrack.tracking.lk import make_template, track_affine  # noqa: E402
 from rovertrack.tracking.ncc import ncc_search  # noqa: E402
+from rovertrack.tracking.params import TrackerParams  # noqa: E402
 from rovertrack.tracking.pyramid import build_pyramid, from_level, to_level  # noqa: E402
 
 SIZE = 1024
-LEVELS = 3
-NCC_LEVEL = 2
-NCC_HALF = 24  # level-0 px (the tracker's default ncc_template_half_px)
-LK_HALVES = (10, 15, 20)
+LEVELS = 3  # of the image pyramid (the coarse NCC's level 2)
+_DEFAULTS = TrackerParams()
+NCC_LEVEL = _DEFAULTS.ncc_level
+NCC_HALF = _DEFAULTS.ncc_template_half_px  # level-0 px
+LK_HALVES = _DEFAULTS.lk_template_half_px
+LK_LEVELS = _DEFAULTS.lk_levels
+FINE_HALF = _DEFAULTS.lk_fine_half_px
+BIWEIGHT = 4.685
 
 
 def machine() -> str:
@@ -151,21 +159,46 @@ def bench(trials: int, repeat: int, seed: int) -> str:
             float(np.hypot(*(p0 - truth[:, 2])))
         )
         warp0 = np.column_stack([np.eye(2), p0])
+        lv = f"{LK_LEVELS} levels"
+        last = None
         for h in LK_HALVES:
-            ms, tmpl = timed(partial(make_template, first, c, h, levels=LEVELS), repeat)
-            add(f"make_template, {2 * h + 1}x{2 * h + 1}, 3 levels (once per template)", ms)
-            for masked in (False, True):
-                mks = mpmasks if masked else None
-                ms, res = timed(partial(track_affine, tmpl, pyr, warp0, masks=mks), repeat)
-                name = f"track_affine, {2 * h + 1}x{2 * h + 1}, 3 levels" + (
-                    ", masked" if masked else ""
-                )
+            n = f"{2 * h + 1}x{2 * h + 1}"
+            ms, tmpl = timed(partial(make_template, first, c, h, levels=LK_LEVELS), repeat)
+            add(f"make_template, {n}, {lv} (once per template)", ms)
+            for variant, kw in (
+                ("", {}),
+                (", masked", {"masks": mpmasks}),
+                (f", biweight {BIWEIGHT}", {"robust": BIWEIGHT}),
+            ):
+                ms, res = timed(partial(track_affine, tmpl, pyr, warp0, **kw), repeat)
+                name = f"track_affine, {n}, {lv}{variant}"
                 add(name, ms)
                 iterations.setdefault(name, []).append(res.iterations)
                 if res.ok:
                     errors.setdefault(name, []).append(corner_error(res.warp, truth, h))
+                    last = res.warp if not variant else last
                 else:
                     failures[name] = failures.get(name, 0) + 1
+        if last is None or FINE_HALF == 0:
+            continue
+        n = f"{2 * FINE_HALF + 1}x{2 * FINE_HALF + 1}"
+        fine = make_template(first, c, FINE_HALF, levels=1)
+        start = np.array(last, dtype=np.float64)
+        start[:, 2] += (
+            0.4 * np.cos(rng.uniform(0, 2 * np.pi)),
+            0.4 * np.sin(rng.uniform(0, 2 * np.pi)),
+        )
+        for variant, c_rob in (("least squares", 0.0), (f"biweight {BIWEIGHT}", BIWEIGHT)):
+            match = partial(track_affine, fine, pyr[:1], start, affine=False, robust=c_rob)
+            ms, res = timed(match, repeat)
+            name = f"fine match, {n}, level 0, translation, {variant}"
+            add(name, ms)
+            iterations.setdefault(name, []).append(res.iterations)
+            if res.ok:
+                # translation only: the error of the template's centre
+                errors.setdefault(name, []).append(float(np.hypot(*(res.warp[:, 2] - truth[:, 2]))))
+            else:
+                failures[name] = failures.get(name, 0) + 1
 
     lines = [
         f"The tracker's core stages on 1024x1024 images, {trials} random warps, each call "
@@ -193,14 +226,16 @@ def bench(trials: int, repeat: int, seed: int) -> str:
         statistics.median(rows["build_pyramid, 3 levels"])
         + statistics.median(rows["ncc_search, level 2, 400x400 window"])
         + sum(
-            statistics.median(rows[f"track_affine, {2 * h + 1}x{2 * h + 1}, 3 levels"])
+            statistics.median(rows[f"track_affine, {2 * h + 1}x{2 * h + 1}, {LK_LEVELS} levels"])
             for h in LK_HALVES
         )
     )
     lines += [
         "",
-        f"One update without masks (pyramid + 400x400 NCC + the three LK templates): "
-        f"{total:.1f} ms.",
+        f"One update's core without masks (pyramid + 400x400 NCC + the {len(LK_HALVES)} LK "
+        f"templates, least squares): {total:.1f} ms; the tracker's update adds the fine stage "
+        "(forward and backward), the crop's normalisation and, at a re-anchor, new templates "
+        "and their relief (docs/benchmarks.md, Tracking).",
     ]
     return "\n".join(lines)
 

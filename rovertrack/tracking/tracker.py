@@ -766,10 +766,6 @@ class Tracker:
         # A peak under ncc_min_score (but at least ncc_verify_min_score) is refined, and kept
         # only when Lucas-Kanade verifies it (module docstring: re-acquisition).
         low = not good(match)
-
-        def unverified() -> TrackResult:
-            return done("lost", "ncc_below_threshold", lost_state, ncc_score=match.score)
-
         ncc_local = np.asarray(from_level(match.pixel, L), dtype=np.float64)
         ncc_px = ncc_local + origin
 
@@ -798,7 +794,7 @@ class Tracker:
         timings["lk"] = 1e3 * (time.perf_counter() - t)
         warp0 = np.hstack([A_pred, ncc_px[:, None]])
         if low and (W is None or not zncc >= p.ncc_verify_min_zncc):
-            return unverified()
+            return done("lost", "ncc_below_threshold", lost_state, ncc_score=match.score)
         if W is None:
             return done(
                 "fallback",
