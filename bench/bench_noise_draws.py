@@ -14,7 +14,10 @@ no silent failure off the traverses the defaults were chosen on).
 Usage::
 
     .venv/bin/python bench/bench_noise_draws.py [--group benchmark|held-out] [--draws 5] \\
-        [--jobs 2] [--output docs/benchmarks.md]
+        [--jobs 2] [--set KEY=VALUE ...] [--output docs/benchmarks.md]
+
+``--set`` changes a tracker parameter (rovertrack.tracking.params.TrackerParams, a YAML value)
+for every run, as in bench/bench_nearby_designations.py.
 
 The first run simulates (draws - 1) x 11 traverses (~40 s each, two at a time; 18 for
 held-out); later runs reuse them.
@@ -75,7 +78,7 @@ def _simulate(args: tuple[str, int]) -> str:
     return str(_traverses.ensure(name, noise_draw=draw))
 
 
-def _job(args: tuple[str, int]) -> dict[str, Any]:
+def _job(args: tuple[str, int, Any]) -> dict[str, Any]:
     import cv2
 
     cv2.setNumThreads(1)
@@ -83,9 +86,9 @@ def _job(args: tuple[str, int]) -> dict[str, Any]:
     from rovertrack.evaluation.metrics import image_errors, summarize
     from rovertrack.tracking.run import track_traverse
 
-    name, draw = args
+    name, draw, params = args
     with open_traverse(_traverses.ensure(name, noise_draw=draw)) as tr:
-        rows = image_errors(tr, track_traverse(tr, method="rovertrack"))
+        rows = image_errors(tr, track_traverse(tr, method="rovertrack", params=params))
     return {"traverse": name, "draw": draw, "rows": rows, "summary": summarize(rows)}
 
 
@@ -98,14 +101,21 @@ def _median(xs: list[float]) -> float:
     return statistics.median([x if math.isfinite(x) else math.inf for x in xs]) if xs else math.nan
 
 
-def table(jobs: list[dict[str, Any]], draws: int, seconds: float, group: str = "benchmark") -> str:
+def table(
+    jobs: list[dict[str, Any]],
+    draws: int,
+    seconds: float,
+    group: str = "benchmark",
+    changes: list[str] | None = None,
+) -> str:
     from rovertrack.evaluation.metrics import summarize
 
     g = GROUPS[group]
     by = {(j["traverse"], j["draw"]): j for j in jobs}
     names = [n for n in g.names if all((n, d) in by for d in range(draws))]
+    what = "rovertrack" + (f" ({', '.join(changes)})" if changes else "")
     lines = [
-        f"rovertrack on {g.which}, each under {draws} draws of the sensor noise "
+        f"{what} on {g.which}, each under {draws} draws of the sensor noise "
         f"(draw 0: {g.draw0}; draws 1-{draws - 1}: the same field, "
         "poses, pointing and truth, other shot and read noise). Machine: "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores. Total "
@@ -155,10 +165,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--group", choices=sorted(GROUPS), default="benchmark")
     parser.add_argument("--draws", type=int, default=5, help="noise draws per traverse (>= 1)")
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="changes")
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args(argv)
     if args.draws < 1:
         parser.error(f"--draws: expected an integer >= 1, got {args.draws}")
+    from rovertrack.errors import ConfigError
+    from rovertrack.tracking.params import load_params
+
+    try:
+        params = load_params(overrides=args.changes)
+    except ConfigError as err:
+        parser.error(str(err))
     g = GROUPS[args.group]
     work = [(n, d) for d in range(args.draws) for n in g.names]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:  # simulate what is missing
@@ -166,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"traverse {path}", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.jobs, max_tasks_per_child=1) as pool:
-        jobs = list(pool.map(_job, work))
+        jobs = list(pool.map(_job, [(n, d, params) for n, d in work]))
     for j in jobs:
         s = j["summary"]
         print(
@@ -174,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
             f"failures {s['failures']} (unflagged {s['unflagged']})",
             file=sys.stderr,
         )
-    body = table(jobs, args.draws, time.perf_counter() - t0, args.group)
+    body = table(jobs, args.draws, time.perf_counter() - t0, args.group, args.changes)
     command = ".venv/bin/python bench/bench_noise_draws.py"
     if args.group != "benchmark":
         command += f" --group {args.group} --draws {args.draws}"

@@ -190,7 +190,13 @@ class TrackerParams:
         under 1 px (66 and 77 with the old weighting), 37 unflagged images in 9 runs (38 in
         10); both at 4.685: 66 and 80, 23 unflagged images in 8 runs, of which 8 images in
         one benchmark run (seed03 from a designation 2 px off, 1.3 -> 16.2 px at the last
-        mast image), where the default has none: still not the default.
+        mast image), where the default has none: still not the default. With the verified
+        low NCC peaks (``ncc_verify_min_score``) as well, against the default: the large
+        templates' at 4.685, 66 and 82 under 1 px, unflagged 8 images in 1 run and 15 in 7
+        (0; 44 in 10), a held-out sun03 run from 0.2 to 231 px; at 8, 66 and 80, unflagged 0
+        and 31 images in 7 runs, but under the noise draws (``bench_noise_draws.py --set``)
+        37 of 55 and 26 of 54 under 1 px (38, 25) with 12 unflagged images against 1 and 73
+        flagged failures against 59. Mixed every time: it stays off.
     ncc_verify_min_score : float, (-1, 1)
         A coarse NCC peak under ``ncc_min_score`` but at least this (and unambiguous) is
         refined all the same, and kept only when the refinement verifies it: Lucas-Kanade
