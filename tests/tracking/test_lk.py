@@ -350,6 +350,26 @@ def test_robust_follows_the_surface_most_pixels_are_on(rim_px: float) -> None:
     assert np.linalg.norm(robust.pixel - truth) < 0.08
 
 
+@pytest.mark.parametrize("rim_px", [5.0, 6.0])
+def test_robust_moves_on_from_the_least_squares_answer(rim_px: float) -> None:
+    """Started where least squares converged (its first step, unweighted, is then tiny), a
+    robust level still goes on to the biweight's answer: it converges only on a weighted
+    step."""
+    rng = np.random.default_rng(3)
+    front, back = np.array([0.6, 0.3]), np.array([-1.2, 0.6])
+    first, second, c = _two_surfaces(rng, rim_px, front, back)
+    pyr, masks = build_pyramid(second, 2)
+    plain = track_affine(make_template(first, c, 10, levels=2), pyr, start(c), masks=masks,
+                         affine=False)  # fmt: skip
+    T = make_template(first, c, 10, levels=1)
+    again = track_affine(T, pyr[:1], plain.warp, masks=masks[:1], affine=False)
+    robust = track_affine(T, pyr[:1], plain.warp, masks=masks[:1], affine=False, robust=4.685)
+    assert again.ok and again.iterations == 1
+    assert robust.ok and robust.iterations > 1
+    assert np.linalg.norm(robust.pixel - (c + front)) < 0.08
+    assert np.linalg.norm(plain.pixel - (c + front)) > 0.2
+
+
 def test_robust_recovers_a_known_affine_warp_as_least_squares_does() -> None:
     """Without outliers the biweight changes nothing that matters: the known warp within
     0.05 px, as least squares."""
