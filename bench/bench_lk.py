@@ -176,7 +176,8 @@ def bench(trials: int, repeat: int, seed: int) -> str:
                 iterations.setdefault(name, []).append(res.iterations)
                 if res.ok:
                     errors.setdefault(name, []).append(corner_error(res.warp, truth, h))
-                    last = res.warp if not variant else last
+                    if not variant:  # the fine match starts from the plain answer
+                        last = res.warp
                 else:
                     failures[name] = failures.get(name, 0) + 1
         if last is None or FINE_HALF == 0:

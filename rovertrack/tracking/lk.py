@@ -229,7 +229,7 @@ _NO_PAD = (0.0, 0.0, 0.0, 0.0)
 _COMPILED = _lk_jit.AVAILABLE and not os.environ.get("ROVERTRACK_LK_PYTHON")
 # Reweightings within one robust step (each sums and solves the weighted normal equations
 # again). 0: each Gauss-Newton step is one weighted solve, its weights from the previous
-# step's residuals, which converges to the same estimate at a third of the cost.
+# step's residuals (about half the cost of two reweightings a step; bench/bench_lk.py).
 _ROBUST_ROUNDS = 0
 
 
@@ -288,9 +288,9 @@ def _solve(
     mask: NDArray[np.bool_] | None,
     w: _Warp,
     affine: bool,
-    offsets: _Offsets | None = None,
-    robust: float = 0.0,
-    wts: FloatArray | None = None,
+    offsets: _Offsets | None,
+    robust: float,
+    wts: FloatArray,
 ) -> tuple[str, _Warp | None]:
     """One Gauss-Newton step: ("", dp) with dp = (p0 .. p5), or (failure status, None).
 
@@ -301,7 +301,7 @@ def _solve(
     n_valid = lv.n_valid if ok is lv.valid else int(np.count_nonzero(ok))
     if n_valid < max(_MIN_VALID_FRACTION * lv.valid.size, 9):
         return "outside_image", None
-    if robust > 0 and wts is not None:
+    if robust > 0:
         solved = _robust_solve(sd[ok], (warped - lv.values)[ok], robust, wts[ok])
         if solved is None:
             return "singular", None
@@ -503,11 +503,11 @@ def track_affine(
         patch's parallax (:func:`~rovertrack.tracking.relief.parallax_offsets`). Coarser
         levels are matched without them (the fine stage's templates have one level).
     robust : float
-        0: least squares. Else each step is solved by iteratively reweighted least squares
-        with Tukey's biweight, ``robust`` times the residuals' robust scale (4.685 keeps 95 %
-        of least squares' efficiency under Gaussian noise): pixels that the warp cannot
-        explain (another surface's motion behind a rim, a shadow's edge) lose their weight
-        instead of pulling the match; see the module docstring.
+        0: least squares. Else the steps are weighted by Tukey's biweight of the previous
+        step's residuals, ``robust`` times their robust scale (iteratively reweighted least
+        squares; 4.685 keeps 95 % of least squares' efficiency under Gaussian noise): pixels
+        that the warp cannot explain (another surface's motion behind a rim, a shadow's edge)
+        lose their weight instead of pulling the match; see the module docstring.
 
     Returns
     -------
