@@ -77,14 +77,15 @@ def _update_ms(timings: Mapping[str, float]) -> float:
     and the stereo inputs (the partner image and the rectified pair, which the runner makes
     once for the 3D check and the tracker's relief): the runner's, the same for every method;
     and less the runner's relief correction of rovertrack's answers near the rock (its own
-    stage, on the image's dense stereo, after the update: ``"relief_correction"``).
+    stage, on the image's dense stereo, after the update: ``"relief_correction"``), and its
+    rerun of the chain with the relief measured near the rock (``"relief_rerun"``).
     NaN for a body camera's handoff image (its timings have ``handoff_stereo``): the handoff
     stage (dense stereo, rendering, matching; docs/benchmarks.md has its own table) starts the
     tracker there, no update runs."""
     if "handoff_stereo" in timings:
         return math.nan
     total = float(timings.get("total", math.nan))
-    runner = ("predict", "check_3d", "stereo_inputs", "relief_correction")
+    runner = ("predict", "check_3d", "stereo_inputs", "relief_correction", "relief_rerun")
     extra = sum(float(timings.get(k, 0.0)) for k in runner)
     extra = extra if math.isfinite(extra) else 0.0
     return total - extra

@@ -154,6 +154,14 @@ class TrackerParams:
         runner's relief correction (:mod:`rovertrack.tracking.relief_correction`): the
         answer moved by the offsets the template chain's links left on the rock, measured
         from the image's dense stereo.
+    relief_rerun_range_m : float, [0, 100]
+        At the first designation-camera image this close to the target (metres; 0: never)
+        that is tracked and verified, the runner measures the surface around the target
+        with that image's dense stereo and tracks again from the designation with it as the
+        relief of every earlier template (:mod:`rovertrack.tracking.near_relief`), going on
+        with that tracker (reason ``relief_rerun``). Far templates' own stereo resolves no
+        relief; near 2 m the mast pair resolves the millimetres that a grazing designation
+        turns into pixels at the end (seed07: 3.33 -> 0.23 px).
     lk_robust : float, [0, 100]
         Tukey's biweight constant (times the residuals' robust scale) of the large templates'
         affine Lucas-Kanade steps, 0 for least squares
@@ -248,6 +256,7 @@ class TrackerParams:
     lk_relief: bool = True
     lk_fine_symmetric: bool = True
     relief_correction_max_range_m: float = 1.5
+    relief_rerun_range_m: float = 2.0
     reanchor_disagree_px: float = 0.5
     lk_robust: float = 0.0
     lk_fine_robust: float = 4.685
@@ -364,6 +373,7 @@ _RANGES: dict[str, tuple[Any, str]] = {
     "lk_fine_step_px": _between(0, 10, open_lo=True),
     "lk_fine_min_zncc": _between(-1, 1),
     "relief_correction_max_range_m": _between(0, 100),
+    "relief_rerun_range_m": _between(0, 100),
     "reanchor_disagree_px": _between(0, 64),
     "lk_robust": _between(0, 100),
     "lk_fine_robust": _between(0, 100),

@@ -63,7 +63,7 @@ from rovertrack.tracking.params import TrackerParams
 from rovertrack.tracking.result import TrackResult
 from rovertrack.tracking.results_io import read_results, write_results
 from rovertrack.tracking.tracker import Tracker, TrackerLike
-from rovertrack.tracking.view import StereoInputs, StereoView
+from rovertrack.tracking.view import NearView, StereoInputs, StereoView
 from rovertrack.tracking.warp_prediction import predict_warp
 
 if TYPE_CHECKING:
@@ -364,6 +364,132 @@ _RELIEF_MIN_MOVE_PX = 0.3
 _RELIEF_MAX_OFFSET_M = 0.010
 
 
+# The rerun with the near relief (rovertrack.tracking.near_relief): half the dense stereo's
+# region around the near image's answer (the far templates' footprint there: the 21 px
+# template from 9 m seen from 2 m at a grazing 63 deg is ~100 x 210 px), and the farthest its
+# answer may land from the first run's on the rock (a chain's relief leaves millimetres).
+_RERUN_REACH_PX = 140
+_RERUN_MAX_MOVE_M = 0.010
+
+
+@dataclass(frozen=True)
+class _Step:
+    """One image of the designation camera as the runner tracked it: what the tracker was
+    given (prediction, scale and warp, the 3D target before the image) and the result."""
+
+    cap: Capture
+    model: Any
+    pred: Prediction
+    scale: float
+    warp: FloatArray
+    target_before: _Target | None
+    result: TrackResult
+
+
+def _rerun_near(
+    run: _Runner,
+    start: tuple[Capture, NDArray[Any], FloatArray],
+    history: Sequence[_Step],
+    now: _Step,
+    image: NDArray[Any],
+) -> tuple[Tracker, list[Any], Any, TrackResult] | str:
+    """Track again from the designation (``start``: its capture, image and pixel) over the
+    images so far (``history``, then ``now``: the first near image, tracked and verified)
+    with the templates' relief from ``now``'s dense stereo
+    (:class:`~rovertrack.tracking.near_relief.NearSurface`; :class:`NearView`).
+
+    Returns the new tracker, its anchors' models, its last tracked image's model and its
+    result for ``now`` (3D-checked, reason noting ``relief_rerun``), or the note why the
+    first run goes on (``relief_rerun_failed:WHY``: no dense stereo; ``relief_rerun_refused:
+    WHY``: the rerun's answer was not tracked, failed the 3D check or landed farther than
+    ``_RERUN_MAX_MOVE_M`` from the first run's). The images are read again; the earlier
+    images' rejections by the 3D check are repeated (``reject_last``), their answers are not
+    reported again.
+    """
+    from rovertrack.geometry import apply
+    from rovertrack.handoff.stereo import StereoParams, dense_stereo
+    from rovertrack.tracking.near_relief import NearSurface
+
+    t0 = time.perf_counter()
+    tr, p = run.tr, run.params
+    cap0, image0, pixel0 = start
+    cap, first = now.cap, now.result
+    pixel = np.asarray(first.pixel, dtype=np.float64)
+    st, _, _ = run.stereo(cap)
+    if st is None or now.target_before is None:
+        return "relief_rerun_failed:no_stereo"
+    r = run.range_to_target(now.model)
+    sp = StereoParams(min_depth_m=0.7 * r, max_depth_m=1.4 * r, roi_half_px=_RERUN_REACH_PX)
+    cloud = dense_stereo(
+        image, st.right_image, st.left_model, st.right_model, params=sp, centre=pixel,
+        saturation=p.saturation, pair=st.pair,
+    )  # fmt: skip
+    if not cloud.ok:
+        return f"relief_rerun_failed:{cloud.reason}"
+    X = np.asarray(cloud.point_at(pixel, radius_px=4.0), dtype=np.float64)
+    if int(cloud.valid.sum()) < 100 or not np.all(np.isfinite(X)):
+        return "relief_rerun_failed:no_surface"
+    T = cap.T_world_from_rover_est
+    near = NearSurface(
+        np.asarray(apply(T, cloud.points[cloud.valid])), np.asarray(apply(T, X[None]))[0]
+    )
+    tracker = Tracker(p)
+    view0 = StereoView(tr, cap0, image0, run.stereo_view_inputs(cap0))
+    tracker.start(image0, pixel0, geometry=NearView(view0, near, pixel0))
+    anchors: list[Any] = [tr.camera_model(cap0, "world")]
+    last_tracked = anchors[0]
+    for step in history:
+        img, _ = _read_image(tr, step.cap)
+        if img is None or step.target_before is None:
+            continue  # the first run had no update here either
+        answer = step.result.pixel if step.result.status == "tracked" else None
+        view = StereoView(
+            tr, step.cap, img, run.stereo_view_inputs(step.cap), model_world=step.model,
+            target_world=step.target_before.point_world,
+        )  # fmt: skip
+        res = tracker.update(
+            img, step.pred, frame=step.cap.frame, camera=step.cap.camera,
+            expected_scale=step.scale, expected_warp=step.warp,
+            geometry=NearView(view, near, answer),
+        )  # fmt: skip
+        if step.result.reason == "check_3d_failed":
+            tracker.reject_last()
+            continue
+        notes = res.reason.split("+")
+        if "reanchored_previous" in notes:
+            anchors.append(last_tracked)
+        if "reanchored" in notes:
+            anchors.append(step.model)
+        if res.status == "tracked":
+            last_tracked = step.model
+    view = StereoView(
+        tr, cap, image, run.stereo_view_inputs(cap), model_world=now.model,
+        target_world=now.target_before.point_world,
+    )  # fmt: skip
+    res = tracker.update(
+        image, now.pred, frame=cap.frame, camera=cap.camera, expected_scale=now.scale,
+        expected_warp=now.warp, geometry=view,
+    )  # fmt: skip
+    ms = 1e3 * (time.perf_counter() - t0)
+    if res.status != "tracked":
+        return f"relief_rerun_refused:{res.reason or res.status}"
+    checked_target = run.target
+    run.target = now.target_before
+    res = dataclasses.replace(res, predicted_cov=now.pred.cov_px)
+    res = run.check(res, cap, now.pred, tracker.reject_last, image)
+    moved = float(np.linalg.norm(np.asarray(res.point_world) - np.asarray(first.point_world)))
+    if res.status != "tracked" or not moved <= _RERUN_MAX_MOVE_M:
+        run.target = checked_target
+        why = "check_3d_failed" if res.status != "tracked" else "too_far"
+        return f"relief_rerun_refused:{why}"
+    # The first run's update of this image is what "predict" and the tracker's own time
+    # report; the rerun is the runner's stage, timed on its own.
+    timings = {**first.timings_ms, "relief_rerun": ms}
+    timings["total"] = timings.get("total", 0.0) + ms
+    res = dataclasses.replace(res, reason=_join(res.reason, "relief_rerun"), timings_ms=timings)
+    return tracker, anchors, last_tracked, res
+
+
 def _join(*notes: str) -> str:
     return "+".join(n for n in notes if n)
 
@@ -503,6 +629,9 @@ def iter_track_traverse(
     # the model of its last tracked image (where a retry re-anchors: "reanchored_previous").
     anchors = [last_model[des.camera]]
     last_tracked_model = last_model[des.camera]
+    # The designation camera's images so far, for the rerun with the near relief.
+    history: list[_Step] = []
+    rerun_range = params.relief_rerun_range_m if isinstance(first_tracker, Tracker) else 0.0
     for cap in later:
         cam = cap.camera
         image, problem = _read_image(tr, cap)
@@ -553,9 +682,21 @@ def iter_track_traverse(
             res, predicted_cov=pred.cov_px, timings_ms={**res.timings_ms, "predict": t_pred}
         )
         lk_tracked = res.status == "tracked"
+        target_before = run.target
         if res.ok:
             res = run.check(res, cap, pred, getattr(tracker, "reject_last", None), image)
         if isinstance(tracker, Tracker) and cam == des.camera:
+            step = _Step(cap, model, pred, scale, extra["expected_warp"], target_before, res)
+            if rerun_range > 0 and res.status == "tracked" and 0 < rng <= rerun_range:
+                rerun_range = 0.0  # once
+                got = _rerun_near(run, (cap0, image0, pixel0), history, step, image)
+                if isinstance(got, str):
+                    res = dataclasses.replace(res, reason=_join(res.reason, got))
+                else:
+                    tracker, anchors, last_tracked_model, res = got
+                    trackers[cam] = tracker
+                    lk_tracked = True
+            history.append(step)
             notes = res.reason.split("+")
             if "reanchored_previous" in notes:
                 anchors.append(last_tracked_model)

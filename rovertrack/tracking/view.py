@@ -24,7 +24,7 @@ if TYPE_CHECKING:
     from rovertrack.calib.stereo import RectifiedPair
     from rovertrack.datasets import Capture, Traverse
 
-__all__ = ["StereoInputs", "StereoView"]
+__all__ = ["NearView", "StereoInputs", "StereoView"]
 
 # Range limits (metres) of the centre's stereo match.
 _MIN_RANGE_M, _MAX_RANGE_M = 0.15, 100.0
@@ -85,11 +85,16 @@ class StereoView:
         self._target = None if target_world is None else np.asarray(target_world, float)
         self.io_ms = 0.0
 
-    def project(self, points: FloatArray) -> FloatArray:
-        """Pixels of world points in this capture (estimated pose and joints)."""
+    @property
+    def model(self) -> Any:
+        """The capture's camera model in the world frame (estimated pose and joints)."""
         if self._model is None:
             self._model = self.tr.camera_model(self.cap, "world")
-        return np.asarray(self._model.project(np.asarray(points, dtype=np.float64)))
+        return self._model
+
+    def project(self, points: FloatArray) -> FloatArray:
+        """Pixels of world points in this capture (estimated pose and joints)."""
+        return np.asarray(self.model.project(np.asarray(points, dtype=np.float64)))
 
     def surface(self, pixels: FloatArray) -> FloatArray | None:
         """World points under ``pixels`` (N, 2; the centre last), or None (see the module)."""
@@ -143,3 +148,33 @@ class StereoView:
             return None
         disparity = pair.focal_px * pair.baseline_m / z
         return patch_points(pair, self.image, st.right_image, px, disparity)
+
+
+class NearView:
+    """An earlier image's geometry with its relief from the surface measured near the rock.
+
+    :meth:`surface` gives the points :class:`~rovertrack.tracking.near_relief.NearSurface`
+    finds at the pixels (the cloud aligned on this image's ray through ``answer``, its own
+    answer to the target), and this image's own stereo points (``view``) when the near
+    points do not cover the centre or the image has no answer; :meth:`project` is the view's.
+    """
+
+    def __init__(self, view: StereoView, near: Any, answer: FloatArray | None) -> None:
+        self.view, self.near = view, near
+        self.answer = None if answer is None else np.asarray(answer, dtype=np.float64)
+        self.io_ms = 0.0
+
+    def project(self, points: FloatArray) -> FloatArray:
+        """Pixels of world points in this capture (estimated pose and joints)."""
+        return self.view.project(points)
+
+    def surface(self, pixels: FloatArray) -> FloatArray | None:
+        """World points under ``pixels`` (N, 2; the centre last), NaN where unknown."""
+        if self.answer is not None and np.all(np.isfinite(self.answer)):
+            got = np.asarray(self.near.along(self.view.model, pixels, self.answer))
+            if np.all(np.isfinite(got[-1])):
+                self.io_ms = 0.0
+                return got
+        out = self.view.surface(pixels)
+        self.io_ms = self.view.io_ms
+        return out

@@ -338,9 +338,10 @@ def test_relief_correction_moves_only_close_answers(
     off = track_traverse(clear, params=PARAMS.updated({"relief_correction_max_range_m": 0}, "t"))
     assert len(off) == len(clear_results)
     noted = 0
+    correction = ("relief_corrected", "relief_uncorrected")
     for a, b in zip(clear_results, off, strict=True):
-        assert "relief_" not in b.reason
-        notes = [n for n in a.reason.split("+") if n.startswith("relief_")]
+        assert not any(n.startswith(correction) for n in b.reason.split("+"))
+        notes = [n for n in a.reason.split("+") if n.startswith(correction)]
         if notes:
             noted += 1
             cap = clear.capture(a.frame, a.camera)
@@ -359,6 +360,66 @@ def test_relief_correction_moves_only_close_answers(
         else:
             assert move == 0.0, (a.frame, a.reason, move)
     assert noted >= 1
+
+
+def test_the_chain_is_rerun_once_with_the_relief_measured_near_the_rock(
+    clear: Traverse, clear_results: list[TrackResult]
+) -> None:
+    """At the first mast image within relief_rerun_range_m of the target (tracked, verified)
+    the runner tracks again from the designation with that image's dense stereo as every
+    earlier template's relief, and goes on with that tracker: said once in the reason, timed
+    as the runner's own stage; the images before it are as without the rerun, and the
+    rerun's answer is tracked, 3D-checked and within a pixel of the truth."""
+    off = track_traverse(clear, params=PARAMS.updated({"relief_rerun_range_m": 0}, "t"))
+    assert not any("relief_rerun" in r.reason for r in off)
+    mast = [r for r in clear_results if r.camera == "mast_left"]
+    at = [i for i, r in enumerate(mast) if "relief_rerun" in r.reason.split("+")]
+    assert len(at) == 1, [r.reason for r in mast]
+    i = at[0]
+    rerun = mast[i]
+    cap = clear.capture(rerun.frame, rerun.camera)
+    model = clear.camera_model(cap, "world")
+    centre = model.unproject([(model.width - 1) / 2, (model.height - 1) / 2])[0]
+    assert clear.target_world is not None
+    r_true = float(np.linalg.norm(clear.target_world - centre))
+    assert r_true < 2.1  # the estimate says <= 2 m
+    before = clear.camera_model(clear.capture(mast[i - 1].frame, "mast_left"), "world")
+    c_before = before.unproject([(before.width - 1) / 2, (before.height - 1) / 2])[0]
+    assert float(np.linalg.norm(clear.target_world - c_before)) > 1.9  # the first such image
+    off_mast = [r for r in off if r.camera == "mast_left"]
+    for a, b in zip(mast[:i], off_mast[:i], strict=True):
+        assert a.reason == b.reason
+        np.testing.assert_allclose(a.pixel, b.pixel, atol=1e-9)
+    assert rerun.status == "tracked" and math.isfinite(rerun.check_3d_m)
+    assert error_px(clear, rerun) < 1.0
+    assert rerun.timings_ms["relief_rerun"] > 0
+    assert rerun.timings_ms["total"] >= rerun.timings_ms["relief_rerun"]
+
+
+def test_a_rerun_without_near_stereo_leaves_the_first_run(
+    clear: Traverse, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """When the near image's dense stereo fails, the reason says so and the first run goes
+    on: every answer is the one tracking without the rerun gives."""
+    from rovertrack.handoff import stereo
+
+    real = stereo.dense_stereo
+
+    def failing(*args: Any, params: Any = None, **kwargs: Any) -> Any:
+        if params is not None and params.roi_half_px == run_module._RERUN_REACH_PX:
+            return stereo._failed("all_invalid_disparity", None)
+        return real(*args, params=params, **kwargs)
+
+    monkeypatch.setattr(stereo, "dense_stereo", failing)
+    got = track_traverse(clear, params=PARAMS)
+    off = track_traverse(clear, params=PARAMS.updated({"relief_rerun_range_m": 0}, "t"))
+    noted = [r for r in got if "relief_rerun" in r.reason]
+    assert len(noted) == 1
+    assert "relief_rerun_failed:all_invalid_disparity" in noted[0].reason.split("+")
+    for a, b in zip(got, off, strict=True):
+        assert (a.frame, a.camera, a.status) == (b.frame, b.camera, b.status)
+        if a.ok:
+            np.testing.assert_allclose(a.pixel, b.pixel, atol=1e-9)
 
 
 def test_relief_corrected_answer_moves_the_3d_target(
@@ -397,7 +458,7 @@ def test_relief_corrected_answer_moves_the_3d_target(
         got = float(np.hypot(*(r.pixel - first_still[cam].pixel)))
         assert want > 1.0 and abs(got - want) < 0.3 * want, (cam, got, want)
     # 20 mm is more than a chain's relief leaves: refused, said, and nothing moves
-    noted = [r for r in refused if "relief_" in r.reason]
+    noted = [r for r in refused if "relief_correction" in r.timings_ms]
     assert noted and all("relief_uncorrected:too_large" in r.reason for r in noted)
     for a, b in zip(refused, still, strict=True):
         assert (a.status, a.frame) == (b.status, b.frame)
