@@ -85,9 +85,20 @@ def _job(args: tuple[str, str]) -> dict[str, Any]:
         "seconds": time.perf_counter() - t0,
         "relief_ms": [r.timings_ms["relief"] for r in results if "relief" in r.timings_ms],
         "correction": [
-            (r.timings_ms["relief_correction"], next(n for n in r.reasons if "relief_" in n))
+            (
+                r.timings_ms["relief_correction"],
+                next(n for n in r.reasons if "relief_" in n and "corrected" in n),
+            )
             for r in results
             if "relief_correction" in r.timings_ms
+        ],
+        "rerun": [
+            (
+                r.timings_ms.get("relief_rerun", math.nan),
+                next(n for n in r.reasons if n.startswith("relief_rerun")),
+            )
+            for r in results
+            if any(n.startswith("relief_rerun") for n in r.reasons)
         ],
         "update_ms": [row["time_ms"] for row in rows if math.isfinite(row["time_ms"])],
         "final_surface": final,
@@ -326,6 +337,20 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
             f"scatter), {statistics.median(c for c, _ in correction):.0f} ms "
             "median each (SGBM dense stereo around the answer, the links' offsets), its own "
             "stage after the update: not in the time per update.",
+        ]
+    rerun = [c for j in ours for c in j["rerun"]]
+    if rerun:
+        notes = Counter(note for _, note in rerun)
+        said = ", ".join(f"{k} {notes[k]}" for k in sorted(notes))
+        done = [ms for ms, note in rerun if math.isfinite(ms)]
+        took = f", {statistics.median(done):.0f} ms median each" if done else ""
+        lines += [
+            "",
+            "The runner's rerun with the relief measured near the rock (rovertrack.tracking."
+            "near_relief; at the first mast image within relief_rerun_range_m, tracked and "
+            f"verified): {len(rerun)} of {len(ours)} traverses ({said}){took} (SGBM dense "
+            "stereo around the answer, the earlier images read and tracked again), its own "
+            "stage: not in the time per update.",
         ]
     surf = [j for j in ours if j.get("final_surface")]
     if surf:

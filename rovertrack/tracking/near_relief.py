@@ -8,9 +8,8 @@ through every re-anchor. Where the target is seen at a grazing angle those milli
 into pixels near the rock: on simulated seed07 (designated 63 deg from the surface normal)
 the first four direct matches of the designation's templates already land 0.4-1.7 mm off the
 target, and the last mast image, at 1.2 m, ends 3.3 px off. With the simulator's true
-surface under the far templates instead, the same chain stays within 0.6 mm and ends 0.2-0.3
-px off (the true range map in place of the stereo pair's points: a scratch study, in the
-stop's note).
+surface under the far templates instead (its range maps in place of their stereo points), the
+same chain stays within 0.6 mm of the target and ends 0.15-0.33 px off.
 
 What. Near the rock (``relief_rerun_range_m``) the dense stereo of one mast image measures
 the surface around the target to a millimetre. :class:`NearSurface` holds those points
@@ -27,7 +26,9 @@ model, gives the points of given pixels of that image (:meth:`NearSurface.along`
 
 The runner (:mod:`rovertrack.tracking.run`) then runs the tracker again from the designation
 over the images so far with these points as their templates' relief, and goes on with that
-tracker. Pure arrays.
+tracker; its relief correction near the rock (:mod:`rovertrack.tracking.relief_correction`)
+follows as before. seed07's last mast image: 3.33 -> 0.23 px; the benchmark's 55 noise draws
+under 1 px: 38 -> 48 (``relief_rerun_range_m`` has the other figures). Pure arrays.
 """
 
 from __future__ import annotations

@@ -161,7 +161,14 @@ class TrackerParams:
         relief of every earlier template (:mod:`rovertrack.tracking.near_relief`), going on
         with that tracker (reason ``relief_rerun``). Far templates' own stereo resolves no
         relief; near 2 m the mast pair resolves the millimetres that a grazing designation
-        turns into pixels at the end (seed07: 3.33 -> 0.23 px).
+        turns into pixels at the end (seed07: 3.33 -> 0.23 px). With the relief correction
+        after it (which still sums every link: near-only it gave 31 of 55), the last mast
+        image of the benchmark's 55 noise draws is under 1 px on 48 (38 without the rerun,
+        39 with the rerun alone, 36 with neither), of the held-out 54 on 31 (25); from
+        designations 2 px around the targets on 63 of 99 (66) and 85 of 162 (81). 1.8 and
+        2.3 m gave 40 and 41 of 55 (which image is the near one); seed22 (more seeds) goes
+        from 0.22 to 2.63 px: its rerun leaves 0.3 mm, and the correction then adds the
+        3-4 mm its first-order sum gives the far links, which the rerun had taken out.
     lk_robust : float, [0, 100]
         Tukey's biweight constant (times the residuals' robust scale) of the large templates'
         affine Lucas-Kanade steps, 0 for least squares

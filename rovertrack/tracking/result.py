@@ -13,7 +13,10 @@ stream. The status says how far the answer can be trusted:
   itself, ``"handoff_image"`` for the first image of a body camera, ``"relief_corrected"``
   when the runner moved a close mast answer by the offsets its template chain's relief left
   on the rock, ``"relief_uncorrected:WHY"`` when it measured no such move (``within_noise``,
-  ``too_large``, ``no_surface``, ``no_stereo``, ...);
+  ``too_large``, ``no_surface``, ``no_stereo``, ...), ``"relief_rerun"`` at the mast image
+  where the runner tracked the approach again with the relief measured near the rock
+  (``"relief_rerun_failed:WHY"`` / ``"relief_rerun_refused:WHY"`` when it kept the first
+  run: no dense stereo; the rerun's answer not tracked, failing the 3D check, or too far);
 * ``"fallback"``: an answer is given but a stage failed, e.g. Lucas-Kanade hit its step limit and
   the NCC pixel is kept (``reason="step_limit"``), or the 3D check rejected the match and the
   prediction is kept (``reason="check_3d_failed"``);
