@@ -29,7 +29,13 @@
    Baselines get no rejection (``check_3d=False`` by default for them: they have no failure
    signal, which is what the benchmark measures) but their answers still move the 3D target,
    as on a rover.
-4. **Body cameras** (from the handoff stage on): the left camera of each body stereo pair gets a
+4. **Near the rock**: at the first mast image within ``relief_rerun_range_m`` of the target
+   (tracked and verified) the approach is tracked again from the designation with that image's
+   dense stereo as every earlier template's relief (:mod:`rovertrack.tracking.near_relief`),
+   and the runner goes on with that tracker (reason ``"relief_rerun"``); closer than
+   ``relief_correction_max_range_m`` each answer is moved by the offsets its chain's relief
+   left on the rock (:mod:`rovertrack.tracking.relief_correction`).
+5. **Body cameras** (from the handoff stage on): the left camera of each body stereo pair gets a
    tracker at its first verified start (:mod:`~rovertrack.tracking.handoff_start`: the mast's
    dense stereo at the last verified stop rendered into the body camera and matched there,
    :mod:`rovertrack.handoff`, reason ``"handoff_image"``); later images are predicted from the
@@ -696,7 +702,8 @@ def iter_track_traverse(
                     tracker, anchors, last_tracked_model, res = got
                     trackers[cam] = tracker
                     lk_tracked = True
-            history.append(step)
+            if rerun_range > 0:
+                history.append(step)
             notes = res.reason.split("+")
             if "reanchored_previous" in notes:
                 anchors.append(last_tracked_model)
