@@ -396,6 +396,38 @@ def test_the_chain_is_rerun_once_with_the_relief_measured_near_the_rock(
     assert rerun.timings_ms["total"] >= rerun.timings_ms["relief_rerun"]
 
 
+def test_the_rerun_repeats_the_first_runs_3d_rejections(
+    clear: Traverse, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An earlier image the 3D check rejected in the first run is undone in the rerun too
+    (Tracker.reject_last, once per run), so both trackers saw the same images."""
+    real_check = run_module._Runner.check
+    undone: list[int] = []
+    real_reject = Tracker.reject_last
+
+    def check(
+        self: Any, res: TrackResult, cap: Any, pred: Any, reject: Any, image: Any = None
+    ) -> Any:
+        if cap.camera == "mast_left" and cap.frame == 2 and res.ok:
+            if reject is not None:
+                reject()
+            return TrackResult.create(
+                frame=res.frame, camera=res.camera, method=res.method, status="fallback",
+                reason="check_3d_failed", pixel=np.asarray(pred.pixel),
+            )  # fmt: skip
+        return real_check(self, res, cap, pred, reject, image)
+
+    def reject(self: Tracker) -> None:
+        undone.append(id(self))
+        real_reject(self)
+
+    monkeypatch.setattr(run_module._Runner, "check", check)
+    monkeypatch.setattr(Tracker, "reject_last", reject)
+    got = track_traverse(clear, params=PARAMS)
+    assert any("relief_rerun" in r.reason.split("+") for r in got)
+    assert len(undone) == 2 and undone[0] != undone[1]  # the first run's and the rerun's
+
+
 def test_a_rerun_without_near_stereo_leaves_the_first_run(
     clear: Traverse, monkeypatch: pytest.MonkeyPatch
 ) -> None:
