@@ -202,11 +202,9 @@ def _finish(
     started = res.status == "tracked"
     if started:
         from rovertrack.tracking.tracker import Tracker
-        from rovertrack.tracking.view import StereoView
 
         if isinstance(tracker, Tracker):
-            view = StereoView(run.tr, cap, image, run.stereo_view_inputs(cap))
-            tracker.start(image, res.pixel, geometry=view)
+            tracker.start(image, res.pixel, geometry=run.view(cap, image))
         else:
             tracker.start(image, res.pixel)
     timings = dict(res.timings_ms)

@@ -39,18 +39,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from rovertrack.calib.base import FloatArray
+from rovertrack.calib.base import FloatArray, as_pixels, as_points
 from rovertrack.errors import ShapeError
 
 __all__ = ["NearSurface"]
-
-
-def _rows3(x: ArrayLike, name: str) -> FloatArray:
-    a = np.asarray(x, dtype=np.float64)
-    if a.ndim != 2 or a.shape[1] != 3:
-        msg = f"{name}: expected an (N, 3) array of points, got shape {a.shape}"
-        raise ShapeError(msg)
-    return a
 
 
 @dataclass(frozen=True)
@@ -75,7 +67,7 @@ class NearSurface:
     front_m: float = 0.02
 
     def __post_init__(self) -> None:
-        pts = _rows3(self.points, "points")
+        pts, _ = as_points(self.points, "points")
         object.__setattr__(self, "points", pts[np.all(np.isfinite(pts), axis=1)])
         t = np.asarray(self.target, dtype=np.float64)
         if t.shape != (3,) or not np.all(np.isfinite(t)):
@@ -95,7 +87,7 @@ class NearSurface:
         the near points do not cover a pixel."""
         from scipy.spatial import cKDTree
 
-        px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        px, _ = as_pixels(pixels, "pixels")
         out = np.full((len(px), 3), np.nan)
         if len(self.points) < self.min_points or len(px) == 0:
             return out

@@ -182,6 +182,20 @@ class _Runner:
 
         return get
 
+    def view(
+        self,
+        cap: Capture,
+        image: NDArray[Any],
+        model_world: Any = None,
+        target_world: FloatArray | None = None,
+    ) -> StereoView:
+        """The tracker's geometry of a capture (:class:`StereoView`), its stereo inputs this
+        runner's (shared with the 3D check)."""
+        return StereoView(
+            self.tr, cap, image, self.stereo_view_inputs(cap),
+            model_world=model_world, target_world=target_world,
+        )  # fmt: skip
+
     def stereo(self, cap: Capture) -> tuple[StereoInputs | None, float, float]:
         """The stereo partner of a left capture: its models, image and rectification.
 
@@ -388,7 +402,7 @@ class _Step:
     pred: Prediction
     scale: float
     warp: FloatArray
-    target_before: _Target | None
+    target_before: _Target
     result: TrackResult
 
 
@@ -422,7 +436,7 @@ def _rerun_near(
     cap, first = now.cap, now.result
     pixel = np.asarray(first.pixel, dtype=np.float64)
     st, _, _ = run.stereo(cap)
-    if st is None or now.target_before is None:
+    if st is None:
         return "relief_rerun_failed:no_stereo"
     r = run.range_to_target(now.model)
     sp = StereoParams(min_depth_m=0.7 * r, max_depth_m=1.4 * r, roi_half_px=_RERUN_REACH_PX)
@@ -440,19 +454,15 @@ def _rerun_near(
         np.asarray(apply(T, cloud.points[cloud.valid])), np.asarray(apply(T, X[None]))[0]
     )
     tracker = Tracker(p)
-    view0 = StereoView(tr, cap0, image0, run.stereo_view_inputs(cap0))
-    tracker.start(image0, pixel0, geometry=NearView(view0, near, pixel0))
+    tracker.start(image0, pixel0, geometry=NearView(run.view(cap0, image0), near, pixel0))
     anchors: list[Any] = [tr.camera_model(cap0, "world")]
     last_tracked = anchors[0]
     for step in history:
         img, _ = _read_image(tr, step.cap)
-        if img is None or step.target_before is None:
-            continue  # the first run had no update here either
+        if img is None:
+            continue  # read once already: a file that went away since
         answer = step.result.pixel if step.result.status == "tracked" else None
-        view = StereoView(
-            tr, step.cap, img, run.stereo_view_inputs(step.cap), model_world=step.model,
-            target_world=step.target_before.point_world,
-        )  # fmt: skip
+        view = run.view(step.cap, img, step.model, step.target_before.point_world)
         res = tracker.update(
             img, step.pred, frame=step.cap.frame, camera=step.cap.camera,
             expected_scale=step.scale, expected_warp=step.warp,
@@ -468,13 +478,10 @@ def _rerun_near(
             anchors.append(step.model)
         if res.status == "tracked":
             last_tracked = step.model
-    view = StereoView(
-        tr, cap, image, run.stereo_view_inputs(cap), model_world=now.model,
-        target_world=now.target_before.point_world,
-    )  # fmt: skip
     res = tracker.update(
         image, now.pred, frame=cap.frame, camera=cap.camera, expected_scale=now.scale,
-        expected_warp=now.warp, geometry=view,
+        expected_warp=now.warp,
+        geometry=run.view(cap, image, now.model, now.target_before.point_world),
     )  # fmt: skip
     ms = 1e3 * (time.perf_counter() - t0)
     if res.status != "tracked":
@@ -624,8 +631,7 @@ def iter_track_traverse(
     trackers: dict[str, TrackerLike] = {des.camera: make_method(method, params)}
     first_tracker = trackers[des.camera]
     if isinstance(first_tracker, Tracker):
-        view = StereoView(tr, cap0, image0, run.stereo_view_inputs(cap0))
-        first_tracker.start(image0, pixel0, geometry=view)
+        first_tracker.start(image0, pixel0, geometry=run.view(cap0, image0))
     else:
         first_tracker.start(image0, pixel0)
     started = {des.camera}
@@ -671,14 +677,7 @@ def iter_track_traverse(
             # and foreshortening too); the baselines get the range ratio, as in their designs.
             assert run.target is not None
             extra["expected_warp"] = predict_warp(last_model[cam], model, run.target.point_world)
-            extra["geometry"] = StereoView(
-                tr,
-                cap,
-                image,
-                run.stereo_view_inputs(cap),
-                model_world=model,
-                target_world=run.target.point_world,
-            )
+            extra["geometry"] = run.view(cap, image, model, run.target.point_world)
         last_range[cam], last_model[cam] = rng, model
         t_pred = 1e3 * (time.perf_counter() - t0)
         res = tracker.update(
@@ -692,6 +691,7 @@ def iter_track_traverse(
         if res.ok:
             res = run.check(res, cap, pred, getattr(tracker, "reject_last", None), image)
         if isinstance(tracker, Tracker) and cam == des.camera:
+            assert target_before is not None  # set before the designation camera's images
             step = _Step(cap, model, pred, scale, extra["expected_warp"], target_before, res)
             if rerun_range > 0 and res.status == "tracked" and 0 < rng <= rerun_range:
                 rerun_range = 0.0  # once

@@ -23,6 +23,7 @@ from rovertrack.calib.base import CameraModel, FloatArray
 if TYPE_CHECKING:
     from rovertrack.calib.stereo import RectifiedPair
     from rovertrack.datasets import Capture, Traverse
+    from rovertrack.tracking.near_relief import NearSurface
 
 __all__ = ["NearView", "StereoInputs", "StereoView"]
 
@@ -159,7 +160,7 @@ class NearView:
     points do not cover the centre or the image has no answer; :meth:`project` is the view's.
     """
 
-    def __init__(self, view: StereoView, near: Any, answer: FloatArray | None) -> None:
+    def __init__(self, view: StereoView, near: NearSurface, answer: FloatArray | None) -> None:
         self.view, self.near = view, near
         self.answer = None if answer is None else np.asarray(answer, dtype=np.float64)
         self.io_ms = 0.0
