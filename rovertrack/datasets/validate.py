@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from rovertrack.calib.base import FloatArray
 from rovertrack.datasets.images import read_depth, read_image
@@ -32,7 +33,15 @@ from rovertrack.datasets.schema import COLUMNS, MANIFEST_NAME, path_problem
 from rovertrack.datasets.traverse import Traverse
 from rovertrack.errors import RovertrackError
 
-__all__ = ["Loaded", "Problem", "ValidationReport", "load", "validate_traverse"]
+__all__ = [
+    "Loaded",
+    "Problem",
+    "ValidationReport",
+    "depth_problem",
+    "image_problem",
+    "load",
+    "validate_traverse",
+]
 
 
 # ------------------------------------------------------------------------------ the report
@@ -99,8 +108,9 @@ class ValidationReport:
 class _Checker:
     """Reads every file of a parsed traverse and records what is wrong."""
 
-    def __init__(self, loaded: Loaded, problems: list[Problem]) -> None:
+    def __init__(self, loaded: Loaded, problems: list[Problem], *, quick: bool = False) -> None:
         self.loaded, self.problems, self.root = loaded, problems, loaded.root
+        self.quick = quick  # no image or range-map decoding
         ok = loaded.manifest is not None and loaded.rig is not None
         self.traverse = Traverse(loaded) if ok else None
 
@@ -126,7 +136,7 @@ class _Checker:
         cap, t = self.loaded.captures[i], self.traverse
         if t is None:  # no rig: only check that the files decode
             for column, rel in (("image", cap.image), ("depth", cap.depth)):
-                found = path_problem(self.root, rel) if rel else None
+                found = path_problem(self.root, rel) if rel and not self.quick else None
                 try:
                     if isinstance(found, Path):
                         (read_image if column == "image" else read_depth)(found)
@@ -144,8 +154,9 @@ class _Checker:
             if cap.model is None:  # a bad per-capture model is reported above
                 self.error(i, err)
         if size is not None:
-            self.image(i, size)
-            self.depth(i)
+            if not self.quick:
+                self.image(i, size)
+                self.depth(i)
             self.pixel(i, size)
 
     def image(self, i: int, size: tuple[int, int]) -> None:
@@ -156,21 +167,9 @@ class _Checker:
         except RovertrackError as err:
             self.error(i, err)
             return
-        bits = self.loaded.image_bits[cap.camera]
-        if not np.issubdtype(img.dtype, np.integer):
-            return
-        top = 2**bits - 1
-        key = f"rover.cameras.{cap.camera}.bits"
-        if np.iinfo(img.dtype).max < top:
-            self.add(
-                self.where(i, "image"), f"{cap.image} is {img.dtype}, too small for {key} = {bits}"
-            )
-        elif int(img.max()) > top or int(img.min()) < 0:
-            lo, hi = int(img.min()), int(img.max())
-            self.add(
-                self.where(i, "image"),
-                f"{cap.image} has values {lo}..{hi}, outside 0..{top} ({key} = {bits})",
-            )
+        found = image_problem(img, cap.image, cap.camera, self.loaded.image_bits[cap.camera])
+        if found is not None:
+            self.add(self.where(i, "image"), found)
 
     def depth(self, i: int) -> None:
         cap, t = self.loaded.captures[i], self.traverse
@@ -180,16 +179,9 @@ class _Checker:
         except RovertrackError as err:
             self.error(i, err)
             return
-        if d is None:
-            return
-        with np.errstate(invalid="ignore"):
-            bad = np.isinf(d) | (d < 0)
-        if np.any(bad):
-            self.add(
-                self.where(i, "depth"),
-                f"{cap.depth}: {int(bad.sum())} ranges are negative or infinite "
-                "(expected metres >= 0, NaN where nothing is hit)",
-            )
+        found = None if d is None or cap.depth is None else depth_problem(d, cap.depth)
+        if found is not None:
+            self.add(self.where(i, "depth"), found)
 
     def pixel(self, i: int, size: tuple[int, int]) -> None:
         cap = self.loaded.captures[i]
@@ -240,18 +232,53 @@ class _Checker:
             )
 
 
+def image_problem(image: NDArray[Any], rel: str, camera: str, bits: int) -> str | None:
+    """Why a decoded image (stored type, ``(height, width)``) does not fit its camera's
+    ``bits``: a type too small for them or values outside ``0..2**bits - 1``; None when it fits.
+
+    The per-image half of :func:`validate_traverse` (``rovertrack run`` applies it to each
+    image as it reads it, so that no file is decoded twice). ``rel`` names the file.
+    """
+    if not np.issubdtype(image.dtype, np.integer):
+        return None
+    top = 2**bits - 1
+    key = f"rover.cameras.{camera}.bits"
+    if np.iinfo(image.dtype).max < top:
+        return f"{rel} is {image.dtype}, too small for {key} = {bits}"
+    lo, hi = int(image.min()), int(image.max())
+    if hi > top or lo < 0:
+        return f"{rel} has values {lo}..{hi}, outside 0..{top} ({key} = {bits})"
+    return None
+
+
+def depth_problem(range_m: NDArray[Any], rel: str) -> str | None:
+    """Why a decoded range map is wrong (negative or infinite ranges), or None."""
+    with np.errstate(invalid="ignore"):
+        bad = np.isinf(range_m) | (range_m < 0)
+    if np.any(bad):
+        return (
+            f"{rel}: {int(bad.sum())} ranges are negative or infinite "
+            "(expected metres >= 0, NaN where nothing is hit)"
+        )
+    return None
+
+
 def _inside(pixel: FloatArray, size: tuple[int, int]) -> bool:
     u, v = float(pixel[0]), float(pixel[1])
     return -0.5 <= u <= size[0] - 0.5 and -0.5 <= v <= size[1] - 0.5
 
 
-def validate_traverse(path: str | os.PathLike[str]) -> ValidationReport:
+def validate_traverse(path: str | os.PathLike[str], *, quick: bool = False) -> ValidationReport:
     """Check a traverse folder completely and return every problem found.
 
     Parameters
     ----------
     path : str or path-like
         The traverse folder (or its ``traverse.yaml``).
+    quick : bool
+        Skip decoding images and range maps (the checks that need them are
+        :func:`image_problem` and :func:`depth_problem`): what ``rovertrack run`` checks
+        before any work.
 
     Returns
     -------
@@ -265,7 +292,7 @@ def validate_traverse(path: str | os.PathLike[str]) -> ValidationReport:
         problems.append(Problem(where, message))
 
     loaded = load(path, collect)
-    check = _Checker(loaded, problems)
+    check = _Checker(loaded, problems, quick=quick)
     for i in range(len(loaded.captures)):
         check.capture(i)
     check.order()
