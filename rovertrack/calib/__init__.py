@@ -1,8 +1,9 @@
 """Camera models, their files, and stereo geometry.
 
 Models (all :class:`CameraModel`): :class:`CAHV`, :class:`CAHVOR`, :class:`CAHVORE` (JPL) and
-:class:`PinholeModel` (OpenCV). Files: :func:`read_camera_model` picks the format by content
-(.cahv/.cahvor/.cahvore, PDS3 and VICAR labels, Mars 2020 JSON, OpenCV and ROS YAML);
+:class:`PinholeModel` and :class:`FisheyeModel` (OpenCV). Files: :func:`read_camera_model`
+picks the format by content (.cahv/.cahvor/.cahvore, PDS3 and VICAR labels, Mars 2020 JSON,
+OpenCV and ROS YAML);
 :func:`write_camera_model` writes any format that can hold the model. Stereo:
 :func:`rectify_pair`, :func:`triangulate` and the disparity conversions.
 """
@@ -11,6 +12,7 @@ from rovertrack.calib.base import CameraModel
 from rovertrack.calib.cahv import CAHV
 from rovertrack.calib.cahvor import CAHVOR
 from rovertrack.calib.cahvore import CAHVORE, MODEL_TYPES
+from rovertrack.calib.fisheye import FisheyeModel
 from rovertrack.calib.io import read_camera_model, write_camera_model
 from rovertrack.calib.pinhole import DISTORTION_COUNTS, PinholeModel
 from rovertrack.calib.stereo import (
@@ -31,6 +33,7 @@ __all__ = [
     "DISTORTION_COUNTS",
     "MODEL_TYPES",
     "CameraModel",
+    "FisheyeModel",
     "PinholeModel",
     "RectifiedPair",
     "Triangulation",

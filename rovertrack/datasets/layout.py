@@ -35,7 +35,10 @@ __all__ = [
 # The names a traverse folder holds at its top (what prepare_folder may remove).
 LAYOUT = frozenset({MANIFEST_NAME, CAPTURES_NAME, "cameras", "images", "depth"})
 # Camera-model file extension of each model kind.
-EXTENSIONS = {"CAHV": ".cahv", "CAHVOR": ".cahvor", "CAHVORE": ".cahvore", "PINHOLE": ".yaml"}
+EXTENSIONS = {
+    "CAHV": ".cahv", "CAHVOR": ".cahvor", "CAHVORE": ".cahvore", "PINHOLE": ".yaml",
+    "FISHEYE": ".yaml",
+}  # fmt: skip
 
 
 def model_extension(model: CameraModel) -> tuple[str, str | None]:

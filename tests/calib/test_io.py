@@ -250,7 +250,7 @@ def refusals() -> list[tuple[Any, str, dict[str, Any], str]]:
         (distorted, "m.cahv", {}, r"m\.cahv: .*PinholeModel with distortion"),
         (distorted, "m.LBL", {}, r"m\.LBL: PDS3 label: .*distortion"),
         (cahvor, "m.yaml", {"format": "opencv_yaml"}, r"OpenCV FileStorage YAML holds only "
-         r"PINHOLE models; a CAHVOR model's distortion has no OpenCV equivalent"),
+         r"PINHOLE, FISHEYE models; a CAHVOR model's distortion has no OpenCV equivalent"),
         (cahv, "m.yaml", {}, r"m\.yaml: the extension '\.yaml' is ambiguous \(format="
          r"'opencv_yaml' or 'ros_yaml'\)"),
         (cahv, "m.IMG", {}, r"m\.IMG: \.img products hold image data"),

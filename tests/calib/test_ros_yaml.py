@@ -126,7 +126,12 @@ def test_odd_camera_name_is_quoted() -> None:
 @pytest.mark.parametrize(
     ("old", "new", "message"),
     [
-        ("plumb_bob", "equidistant", "cam.yaml: distortion_model: 'equidistant' is unsupported"),
+        (
+            "plumb_bob",
+            "equidistant",
+            "cam.yaml: distortion_coefficients.data: equidistant takes 4 coefficients, got 5",
+        ),
+        ("plumb_bob", "fisheye", "cam.yaml: distortion_model: 'fisheye' is unsupported"),
         ("plumb_bob", "foo", "cam.yaml: distortion_model: unknown model 'foo'"),
         ("plumb_bob", "[1, 2]", "cam.yaml: distortion_model: expected a model name"),
         ("distortion_model: plumb_bob\n", "", "cam.yaml: distortion_model: missing key"),

@@ -23,7 +23,9 @@ Keys read (aliases as calibration programs write them): ``camera_matrix`` (``K``
 ``image_height`` (or ``image_size`` / ``imageSize`` as ``[w, h]`` or a 2-element matrix).
 Optional: the camera's pose, either ``R`` and ``T`` in OpenCV's extrinsic convention
 (``P_cam = R @ P_frame + T``, as ``solvePnP`` and ``stereoCalibrate`` give) or a 4x4
-``T_frame_from_cam``; and ``frame``, the name of the frame. Other keys are ignored.
+``T_frame_from_cam``; and ``frame``, the name of the frame. ``distortion_model: fisheye``
+(or ``equidistant``) marks OpenCV's fisheye model (``cv2.fisheye``, 4 coefficients k1..k4), read
+as a :class:`~rovertrack.calib.fisheye.FisheyeModel`. Other keys are ignored.
 
 The text is parsed here with PyYAML's safe loader (the header and tag handled explicitly), not
 with ``cv2.FileStorage``, so that every problem is a :class:`CalibrationError` naming the file
@@ -43,6 +45,7 @@ import yaml
 
 from rovertrack import __version__
 from rovertrack.calib.base import FloatArray
+from rovertrack.calib.fisheye import FisheyeModel
 from rovertrack.calib.pinhole import PinholeModel
 from rovertrack.errors import CalibrationError
 
@@ -274,10 +277,12 @@ _MODEL_KEYS = {
 }
 
 
-def _build(source: str, **kwargs: Any) -> PinholeModel:
+def _build(source: str, *, fisheye: bool = False, **kwargs: Any) -> PinholeModel | FisheyeModel:
     """Construct the model, prefixing its own errors with the file and the file's key."""
     fx, fy, cx, cy = (kwargs.pop(k) for k in ("fx", "fy", "cx", "cy"))
     try:
+        if fisheye:
+            return FisheyeModel(fx, fy, cx, cy, **kwargs)
         return PinholeModel(fx, fy, cx, cy, **kwargs)
     except CalibrationError as err:
         text = str(err)
@@ -309,8 +314,8 @@ def looks_like_opencv_yaml(text: str) -> bool:
     return text.lstrip().startswith("%YAML:") or "!!opencv-matrix" in text
 
 
-def parse_opencv_yaml(text: str, *, source: str) -> PinholeModel:
-    """Read a pinhole camera from OpenCV FileStorage YAML text.
+def parse_opencv_yaml(text: str, *, source: str) -> PinholeModel | FisheyeModel:
+    """Read a pinhole (or fisheye) camera from OpenCV FileStorage YAML text.
 
     Parameters
     ----------
@@ -321,8 +326,9 @@ def parse_opencv_yaml(text: str, *, source: str) -> PinholeModel:
 
     Returns
     -------
-    PinholeModel
-        With the pose from ``R``/``T`` or ``T_frame_from_cam`` (identity when absent).
+    PinholeModel or FisheyeModel
+        With the pose from ``R``/``T`` or ``T_frame_from_cam`` (identity when absent); a
+        :class:`FisheyeModel` for ``distortion_model: fisheye`` / ``equidistant``.
 
     Raises
     ------
@@ -359,6 +365,13 @@ def parse_opencv_yaml(text: str, *, source: str) -> PinholeModel:
         msg = f"{source}: distortion_coefficients: expected 1xN or Nx1, got {rows}x{cols}"
         raise CalibrationError(msg)
     width, height = _image_size(doc, source=source)
+    model_name = doc.get("distortion_model")
+    if model_name not in (None, "fisheye", "equidistant", "pinhole"):
+        msg = (
+            f"{source}: distortion_model: expected fisheye, equidistant or pinhole,"
+            f" got {model_name!r}"
+        )
+        raise CalibrationError(msg)
     frame = doc.get("frame")
     if frame is not None and not isinstance(frame, str):
         msg = f"{source}: frame: expected a frame name, got {frame!r}"
@@ -375,6 +388,7 @@ def parse_opencv_yaml(text: str, *, source: str) -> PinholeModel:
         height=height,
         T_frame_from_cam=_pose(doc, source=source),
         frame=frame,
+        fisheye=model_name in ("fisheye", "equidistant"),
     )
 
 
@@ -441,20 +455,23 @@ def _opencv_matrix_text(key: str, m: FloatArray) -> str:
     )
 
 
-def format_opencv_yaml(model: PinholeModel) -> str:
-    """OpenCV FileStorage YAML text of a pinhole model (``cv2.FileStorage`` reads it).
+def format_opencv_yaml(model: PinholeModel | FisheyeModel) -> str:
+    """OpenCV FileStorage YAML text of a pinhole or fisheye model (``cv2.FileStorage`` reads it).
 
     Writes ``image_width``, ``image_height``, ``camera_matrix`` and
-    ``distortion_coefficients`` (the ``n_distortion`` coefficients as 1xN; 0x0 when none),
+    ``distortion_coefficients`` (the ``n_distortion`` coefficients as 1xN; 0x0 when none;
+    k1..k4 after ``distortion_model: fisheye`` for a fisheye model),
     and ``frame`` and ``T_frame_from_cam`` when the model has a frame or a pose. Floats are
     written to round-trip exactly.
     """
     parts = [
         "%YAML:1.0\n---\n",
-        f"# PinholeModel written by rovertrack {__version__}\n",
+        f"# {type(model).__name__} written by rovertrack {__version__}\n",
         f"image_width: {model.width}\nimage_height: {model.height}\n",
         _opencv_matrix_text("camera_matrix", model.K),
     ]
+    if isinstance(model, FisheyeModel):
+        parts.append("distortion_model: fisheye\n")
     d = model.distortion_coefficients
     parts.append(
         _opencv_matrix_text(

@@ -25,10 +25,11 @@
 
 The distortion models are OpenCV's: ``plumb_bob`` (k1, k2, p1, p2, k3) and
 ``rational_polynomial`` (k1, k2, p1, p2, k3, k4, k5, k6; 12 or 14 coefficients with thin-prism
-and tilt terms are accepted too). ``equidistant`` is the fisheye model, a different projection,
-and is refused. ``rectification_matrix`` and ``projection_matrix`` describe the rectified
-image, not the raw camera: they are checked, not used. A camera_info has no pose, so the model
-read has the identity pose and no frame, and writing drops both.
+and tilt terms are accepted too). ``equidistant`` (k1, k2, k3, k4) is OpenCV's fisheye model,
+read as a :class:`~rovertrack.calib.fisheye.FisheyeModel`. ``rectification_matrix`` and
+``projection_matrix`` describe the rectified image, not the raw camera: they are checked, not
+used. A camera_info has no pose, so the model read has the identity pose and no frame, and
+writing drops both.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ import numpy as np
 
 from rovertrack import __version__
 from rovertrack.calib.base import FloatArray
+from rovertrack.calib.fisheye import FisheyeModel
 from rovertrack.calib.formats.opencv_yaml import (
     _build,
     _camera_matrix,
@@ -56,10 +58,9 @@ from rovertrack.errors import CalibrationError
 __all__ = ["format_ros_camera_info", "looks_like_ros_camera_info", "parse_ros_camera_info"]
 
 # Coefficient counts each ROS distortion model allows (an empty D means no distortion).
-_MODELS = {"plumb_bob": (0, 4, 5), "rational_polynomial": (8, 12, 14)}
+_MODELS = {"plumb_bob": (0, 4, 5), "rational_polynomial": (8, 12, 14), "equidistant": (4,)}
 _UNSUPPORTED = {
-    "equidistant": "a fisheye model, a different projection",
-    "fisheye": "a fisheye model, a different projection",
+    "fisheye": "not a ROS name: OpenCV's fisheye model is 'equidistant' in camera_info",
 }
 _TOP_KEY = re.compile(r"^(camera_matrix|distortion_model)\s*:", re.MULTILINE)
 _PLAIN_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_/]*$")
@@ -75,8 +76,8 @@ def looks_like_ros_camera_info(text: str) -> bool:
     return {m.group(1) for m in _TOP_KEY.finditer(text)} == {"camera_matrix", "distortion_model"}
 
 
-def parse_ros_camera_info(text: str, *, source: str) -> PinholeModel:
-    """Read a pinhole camera from ROS camera_info YAML text.
+def parse_ros_camera_info(text: str, *, source: str) -> PinholeModel | FisheyeModel:
+    """Read a pinhole (or, for ``equidistant``, a fisheye) camera from ROS camera_info YAML.
 
     Parameters
     ----------
@@ -101,7 +102,7 @@ def parse_ros_camera_info(text: str, *, source: str) -> PinholeModel:
     >>> parse_ros_camera_info(text.replace("plumb_bob", "equidistant"), source="cam.yaml")
     Traceback (most recent call last):
     ...
-    rovertrack.errors.CalibrationError: cam.yaml: distortion_model: 'equidistant' is unsupported...
+    rovertrack.errors.CalibrationError: cam.yaml: distortion_coefficients.data: equidistant ...
     """
     doc = _load_mapping(text, source=source)
     width = _int(
@@ -133,7 +134,7 @@ def parse_ros_camera_info(text: str, *, source: str) -> PinholeModel:
     if model_name not in _MODELS:
         msg = (
             f"{source}: distortion_model: unknown model {model_name!r}"
-            " (expected plumb_bob or rational_polynomial)"
+            " (expected plumb_bob, rational_polynomial or equidistant)"
         )
         raise CalibrationError(msg)
     dist = _matrix(
@@ -167,6 +168,7 @@ def parse_ros_camera_info(text: str, *, source: str) -> PinholeModel:
         distortion=dist.ravel(),
         width=width,
         height=height,
+        fisheye=model_name == "equidistant",
     )
 
 
@@ -176,7 +178,9 @@ def _block(key: str, m: FloatArray) -> str:
     return f"{key}:\n  rows: {rows}\n  cols: {cols}\n  data: {data}\n"
 
 
-def format_ros_camera_info(model: PinholeModel, *, camera_name: str = "camera") -> str:
+def format_ros_camera_info(
+    model: PinholeModel | FisheyeModel, *, camera_name: str = "camera"
+) -> str:
     """ROS camera_info YAML text of a pinhole model.
 
     Up to five coefficients are written as ``plumb_bob`` (padded to five), eight as
@@ -184,10 +188,13 @@ def format_ros_camera_info(model: PinholeModel, *, camera_name: str = "camera") 
     all coefficients, or trimmed to eight when the extra ones are zero. The rectification
     matrix is the identity and the projection matrix that of :meth:`PinholeModel.linearized`
     (no invalid pixels), as ROS's monocular calibrator writes (``K`` where there is none).
+    A :class:`FisheyeModel` is written as ``equidistant`` (k1..k4).
     The pose and frame are not written (camera_info has none).
     """
     d = model.distortion_coefficients
-    if d.size <= 5:
+    if isinstance(model, FisheyeModel):
+        name, coeffs = "equidistant", d
+    elif d.size <= 5:
         name, coeffs = "plumb_bob", np.pad(d, (0, 5 - d.size))
     elif not np.any(d[8:] != 0.0):
         name, coeffs = "rational_polynomial", d[:8]
