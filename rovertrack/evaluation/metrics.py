@@ -7,6 +7,11 @@ tracking results (anything with ``frame``, ``camera``, ``status``, ``reason``, `
 A **failure** is an image where the target is visible and the answer is more than
 ``failure_px`` from the truth, or missing. It is **flagged** when the result says so (status
 ``fallback`` or ``lost``) and **unflagged** (silent) when the result claims ``tracked``.
+
+Figures in the units an arm cares about come beside the pixels: the answer's offset on the
+target's true surface (:func:`image_surface_offset_mm`, from the truth-side range maps) and
+the target in the rover frame against the truth (``target_err_rover_mm`` of
+:func:`traverse_metrics`).
 """
 
 from __future__ import annotations
@@ -26,8 +31,10 @@ __all__ = [
     "FAILURE_PX",
     "DesignationFloor",
     "SurfaceOffset",
+    "capture_poses",
     "designation_floor",
     "image_errors",
+    "image_surface_offset_mm",
     "localization_floor",
     "summarize",
     "surface_offset",
@@ -175,10 +182,46 @@ def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
+def capture_poses(traverse: Any) -> dict[tuple[int, str], tuple[FloatArray, FloatArray | None]]:
+    """``{(frame, camera): (T_world_from_rover_est, T_world_from_rover_true or None)}`` of a
+    traverse's captures: what :func:`traverse_metrics` needs for ``target_err_rover_mm``."""
+    return {
+        (int(c.frame), str(c.camera)): (c.T_world_from_rover_est, c.T_world_from_rover_true)
+        for c in traverse.captures
+    }
+
+
+def _arm_stop_row(frames: Sequence[Mapping[str, Any]]) -> Mapping[str, Any] | None:
+    """The last image of the base-placement stage (of the whole run when it has none)."""
+    base = [f for f in frames if f["stage"] == "base_placement"]
+    pool = base if base else list(frames)
+    return max(pool, key=lambda f: int(f["frame"])) if pool else None
+
+
+def _rover_frame_error_mm(
+    frames: Sequence[Mapping[str, Any]],
+    point_world: FloatArray | None,
+    target_world: Any,
+    poses: Mapping[tuple[int, str], tuple[Any, Any]] | None,
+) -> tuple[float, int | None]:
+    """``target_err_rover_mm`` and the frame it is taken at (see :func:`traverse_metrics`)."""
+    last = _arm_stop_row(frames)
+    if point_world is None or target_world is None or poses is None or last is None:
+        return math.nan, None
+    T_est, T_true = poses.get((int(last["frame"]), str(last["camera"])), (None, None))
+    if T_est is None or T_true is None:
+        return math.nan, int(last["frame"])
+    t = np.asarray(target_world, dtype=np.float64).reshape(3)
+    belief = np.linalg.solve(np.asarray(T_est, np.float64), np.append(point_world, 1.0))[:3]
+    truth = np.linalg.solve(np.asarray(T_true, np.float64), np.append(t, 1.0))[:3]
+    return 1e3 * float(np.linalg.norm(belief - truth)), int(last["frame"])
+
+
 def traverse_metrics(
     frames: Sequence[Mapping[str, Any]],
     *,
     target_world: Any = None,
+    poses: Mapping[tuple[int, str], tuple[Any, Any]] | None = None,
     failure_px: float = FAILURE_PX,
 ) -> dict[str, Any]:
     """The metrics of one run of a traverse, from its ``frames.csv`` rows.
@@ -191,6 +234,9 @@ def traverse_metrics(
         ``point_world_{x,y,z}_m`` and the ``time_*_ms`` timings).
     target_world : (3,) array_like of float64, optional
         The true target, metres in the world frame (``Traverse.target_world``).
+    poses : mapping, optional
+        ``(frame, camera) -> (T_world_from_rover_est, T_world_from_rover_true)``, 4x4 (the
+        true one None when unknown): :func:`capture_poses` of the traverse.
     failure_px : float
         See the module docstring.
 
@@ -202,8 +248,19 @@ def traverse_metrics(
         ``max_err_px`` over every answered image with a visible target but the designation
         image itself; ``final_err_px`` (the last mast image of the approach, the handoff stop
         included); ``handoff_err_px`` (the first body-camera result that gives a pixel);
-        ``target_err_m`` (distance of the last verified 3D target, the point of the last
-        ``tracked`` result that has one, to ``target_world``); ``designation`` (status and
+        ``median_surface_offset_mm``, ``p95_surface_offset_mm`` (the same images' answers on
+        the target's true surface, frames.csv's ``surface_offset_mm``, see
+        :func:`image_surface_offset_mm`) and ``final_surface_offset_mm`` (the last mast
+        image's); ``target_err_m`` (distance of the last verified 3D target, the point of the
+        last ``tracked`` result that has one, to ``target_world``: in the WORLD frame, so it
+        holds the rover's pose drift since the designation as well as the tracking error);
+        ``target_err_rover_mm`` (the same point where the rover believes it is at its last
+        image of base placement, moved into its rover frame with that image's estimated pose
+        -- at that stop it is the body stereo's own triangulation -- against the true target
+        moved into the rover frame with the true pose: what an arm placed from that stop
+        would miss by, odometry drift since the designation left out; the run's last image
+        when it has no base placement) and ``target_err_rover_frame`` (that image's frame);
+        ``designation`` (status and
         reason of the first row); ``problems`` (one line each: missing images, a failed
         designation); ``summary`` (:func:`summarize` of the same images, timings left out);
         ``timing`` (median update and 3D-check milliseconds).
@@ -224,13 +281,32 @@ def traverse_metrics(
     body = [r for r in rows if not r["camera"].startswith("mast")]
     handoff = next((r for r in body if r["status"] in ("tracked", "fallback")), None)
     target_err = math.nan
-    if target_world is not None:
+    point: FloatArray | None = None
+    for f in reversed(frames):
+        p = np.array([float(f[f"point_world_{a}_m"]) for a in "xyz"])
+        if f["status"] == "tracked" and np.all(np.isfinite(p)):
+            point = p
+            break
+    if target_world is not None and point is not None:
         t = np.asarray(target_world, dtype=np.float64).reshape(3)
-        for f in reversed(frames):
-            p = np.array([float(f[f"point_world_{a}_m"]) for a in "xyz"])
-            if f["status"] == "tracked" and np.all(np.isfinite(p)):
-                target_err = float(np.linalg.norm(p - t))
-                break
+        target_err = float(np.linalg.norm(point - t))
+    rover_err, rover_frame = _rover_frame_error_mm(frames, point, target_world, poses)
+    offsets = [
+        float(f.get("surface_offset_mm", math.nan))
+        for f, r in zip(frames, rows, strict=True)
+        if r["reason"] != "designated" and r["status"] != "lost"
+    ]
+    offset_stats = _stats(offsets)
+    final_rows = sorted(
+        (
+            (int(f["frame"]), float(f.get("surface_offset_mm", math.nan)))
+            for f, r in zip(frames, rows, strict=True)
+            if r["reason"] != "designated"
+            and r["camera"].startswith("mast")
+            and r["stage"] in ("approach", "handoff")
+        ),
+    )
+    final_offset = final_rows[-1][1] if final_rows else math.nan
     problems = [
         f"frame {r['frame']} {r['camera']}: {r['reason']}"
         for r in rows
@@ -252,7 +328,12 @@ def traverse_metrics(
             "max_err_px": errs["max"],
             "final_err_px": s["final_mast_error_px"],
             "handoff_err_px": handoff["error_px"] if handoff is not None else math.nan,
+            "median_surface_offset_mm": offset_stats["median"],
+            "p95_surface_offset_mm": offset_stats["p95"],
+            "final_surface_offset_mm": final_offset,
             "target_err_m": target_err,
+            "target_err_rover_mm": rover_err,
+            "target_err_rover_frame": rover_frame,
             "designation": None
             if first is None
             else {"status": first["status"], "reason": first["reason"]},
@@ -353,6 +434,56 @@ def surface_offset(
     ray = X - o[0]
     cos = float(abs(n @ ray) / (np.linalg.norm(n) * np.linalg.norm(ray)))
     return SurfaceOffset(offset, cos)
+
+
+def _answer_point(model: CameraModel, depth: NDArray[np.float64], uv: FloatArray) -> FloatArray:
+    """The true surface point an answer lands on: :func:`_surface_point`, or across a depth
+    edge (an answer on a rock's silhouette, or past it on the ground behind) the point of the
+    nearest pixel centre, what that pixel really saw; NaN off the image or on no surface."""
+    p = _surface_point(model, depth, uv)
+    if np.all(np.isfinite(p)):
+        return p
+    c, r = (round(float(x)) for x in uv)
+    if not (0 <= c < depth.shape[1] and 0 <= r < depth.shape[0]):
+        return np.full(3, np.nan)
+    o, d = model.unproject(np.array([[float(c), float(r)]]))
+    return np.asarray(o[0] + float(depth[r, c]) * d[0], dtype=np.float64)
+
+
+def image_surface_offset_mm(traverse: Any, capture: Any, pixel: ArrayLike) -> float:
+    """The answer's offset on the target's TRUE surface in one image, millimetres.
+
+    The answer's pixel is cast onto the true surface of the capture's range map
+    (``Traverse.depth``, truth-side data that only the metrics read) with the capture's true
+    model (``camera_model(capture, "rover", "true")``), and compared with the surface point
+    seen at the true target pixel the same way (``target_u``, ``target_v``): both points
+    come through the same model and range map, so an error of the model or of the pose
+    cancels; where the true pixel sits on a depth edge the true target itself
+    (``Traverse.target_world`` moved by the capture's true pose) stands in for it. This is
+    what an instrument placed at the answer would miss the target by, whatever the range and
+    incidence (:func:`surface_offset` explains the link with pixels).
+
+    Returns
+    -------
+    float
+        NaN when it is unknown: no range map, the target not ``visible``, the answer NaN,
+        off the image or on no surface.
+    """
+    truth_px = capture.target_pixel_true
+    px = np.asarray(pixel, dtype=np.float64).reshape(2)
+    if capture.target_visibility != "visible" or truth_px is None or not np.all(np.isfinite(px)):
+        return math.nan
+    range_map = traverse.depth(capture)
+    if range_map is None:
+        return math.nan
+    depth = np.asarray(range_map, dtype=np.float64)
+    model = traverse.camera_model(capture, "rover", "true")
+    target = _surface_point(model, depth, np.asarray(truth_px, dtype=np.float64))
+    T_true = capture.T_world_from_rover_true
+    if not np.all(np.isfinite(target)) and traverse.target_world is not None and T_true is not None:
+        X = np.append(np.asarray(traverse.target_world, dtype=np.float64).reshape(3), 1.0)
+        target = np.linalg.solve(np.asarray(T_true, dtype=np.float64), X)[:3]
+    return 1e3 * float(np.linalg.norm(_answer_point(model, depth, px) - target))
 
 
 class DesignationFloor(NamedTuple):

@@ -3,7 +3,8 @@
 :func:`write_report` reads what ``rovertrack run`` wrote (``summary.json``, and per traverse
 ``frames.csv``, ``metrics.json``, ``overlays/``) and never re-runs tracking. Every image is
 embedded as a ``data:`` URI, so the single file works offline: matplotlib plots (Agg) of the
-error per frame and camera and of the fraction of images under ``t`` px against ``t``, a bar
+answer's offset on the target's true surface per frame (mm, where the traverse has range maps),
+of the error per frame and camera and of the fraction of images under ``t`` px against ``t``, a bar
 chart of each traverse's handoff and final errors, the metrics and parameter tables, and one
 thumbnail per overlay that opens the full overlay in a small inline viewer (a click; Escape or
 a click closes it). Overlays are embedded as JPEG (quality 85) to keep the page small.
@@ -121,6 +122,31 @@ def _error_plot(name: str, rows: list[dict[str, Any]]) -> str:
     return _png_uri(fig)
 
 
+def _offset_plot(name: str, rows: list[dict[str, Any]]) -> str | None:
+    """The answer's offset on the true surface per frame (mm), one series per camera; None
+    when no row has one (no range maps)."""
+    mine = [r for r in rows if r["reason"] != "designated"]
+    if not any(math.isfinite(float(r.get("surface_offset_mm", math.nan))) for r in mine):
+        return None
+    fig = _figure()
+    ax = fig.add_subplot()
+    for cam in dict.fromkeys(r["camera"] for r in mine):
+        f = np.array([r["frame"] for r in mine if r["camera"] == cam], dtype=np.float64)
+        e = np.array(
+            [r.get("surface_offset_mm", math.nan) for r in mine if r["camera"] == cam],
+            dtype=np.float64,
+        )
+        ok = np.isfinite(e)
+        ax.plot(f[ok], np.maximum(e[ok], 1e-2), "o-", ms=4, label=cam)
+    ax.set_yscale("log")
+    ax.set_xlabel("frame")
+    ax.set_ylabel("offset on the true surface (mm)")
+    ax.set_title(f"{name}: the answer on the target's surface")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small")
+    return _png_uri(fig)
+
+
 def _fraction_plot(name: str, rows: list[dict[str, Any]]) -> str:
     """Fraction of the images with a visible target whose answer is within t px."""
     fig = _figure()
@@ -188,9 +214,12 @@ def _table(
     return f'<table><tr><th class="l">{head[0]}</th><th{cls}>{head[1]}</th></tr>{body}</table>'
 
 
+# Physical units first, the pixels beside them.
 _METRIC_KEYS = (
-    "frames", "tracked", "fallback", "lost", "missing_image", "median_err_px", "p95_err_px",
-    "max_err_px", "final_err_px", "handoff_err_px", "target_err_m", "runtime_s",
+    "frames", "tracked", "fallback", "lost", "missing_image",
+    "final_surface_offset_mm", "final_err_px", "median_surface_offset_mm", "median_err_px",
+    "p95_surface_offset_mm", "p95_err_px", "max_err_px", "handoff_err_px",
+    "target_err_rover_mm", "target_err_m", "runtime_s",
 )  # fmt: skip
 
 
@@ -229,6 +258,9 @@ def _section(name: str, folder: Path) -> tuple[str, dict[str, Any] | None]:
         items = "".join(f"<li>{html.escape(str(p))}</li>" for p in metrics["problems"])
         parts.append(f'<p class="bad">problems:</p><ul>{items}</ul>')
     parts.append(_table([(k, metrics.get(k)) for k in _METRIC_KEYS], ("metric", "value")))
+    offsets = _offset_plot(name, rows)
+    if offsets is not None:
+        parts.append(f'<img src="{offsets}" alt="surface offset per frame of {name}">')
     parts.append(f'<img src="{_error_plot(name, rows)}" alt="error per frame of {name}">')
     parts.append(f'<img src="{_fraction_plot(name, rows)}" alt="fraction under t of {name}">')
     params = [
@@ -265,9 +297,11 @@ def write_report(
             metrics[name] = m
     head = ["<h1>rovertrack run report</h1>", f"<p>{html.escape(str(Path(run_dir)))}</p>"]
     rows = [
-        (n, f"{m.get('frames')} images, median {_fmt(m.get('median_err_px'))} px, final "
-            f"{_fmt(m.get('final_err_px'))} px, handoff {_fmt(m.get('handoff_err_px'))} px, "
-            f"target {_fmt(m.get('target_err_m'))} m")
+        (n, f"{m.get('frames')} images, final {_fmt(m.get('final_surface_offset_mm'))} mm on "
+            f"the surface ({_fmt(m.get('final_err_px'))} px), median "
+            f"{_fmt(m.get('median_surface_offset_mm'))} mm ({_fmt(m.get('median_err_px'))} px), "
+            f"handoff {_fmt(m.get('handoff_err_px'))} px, target in the rover frame "
+            f"{_fmt(m.get('target_err_rover_mm'))} mm (world {_fmt(m.get('target_err_m'))} m)")
         for n, m in metrics.items()
     ]  # fmt: skip
     failed = [n for n, _ in folders if n not in metrics]

@@ -2,8 +2,9 @@
 
 A row joins a :class:`~rovertrack.tracking.result.TrackResult` (every column of
 :data:`~rovertrack.tracking.result.RESULT_COLUMNS`), the capture it answers (time, stop, stage)
-and the truth where the traverse has it (``u_true``, ``v_true``, ``err_px``, ``visibility``; empty
-cells when unknown). The first columns are fixed (:data:`FRAME_COLUMNS`); ``pred_u`` / ``pred_v``
+and the truth where the traverse has it (``u_true``, ``v_true``, ``err_px``, ``surface_offset_mm``
+(:func:`rovertrack.evaluation.metrics.image_surface_offset_mm`), ``visibility``; empty cells when
+unknown). The first columns are fixed (:data:`FRAME_COLUMNS`); ``pred_u`` / ``pred_v``
 of the result are written as ``u_pred`` / ``v_pred``; ``score`` is the final match score
 (``lk_zncc`` when Lucas-Kanade ran, else the coarse ``ncc_score``); ``overlay`` is the overlay
 PNG, relative to the traverse's output folder.
@@ -48,7 +49,7 @@ FRAMES_NAME = "frames.csv"
 _RENAMED = {"pred_u": "u_pred", "pred_v": "v_pred"}
 _HEAD = (
     "frame", "time_ns", "stop", "stage", "camera", "u_pred", "v_pred", "u", "v", "status",
-    "reason", "score", "u_true", "v_true", "err_px", "visibility", "overlay",
+    "reason", "score", "u_true", "v_true", "err_px", "surface_offset_mm", "visibility", "overlay",
 )  # fmt: skip
 #: Columns of ``frames.csv``, in order: the fixed head, then the rest of the result's columns.
 FRAME_COLUMNS: tuple[str, ...] = _HEAD + tuple(
@@ -57,6 +58,8 @@ FRAME_COLUMNS: tuple[str, ...] = _HEAD + tuple(
 #: Columns holding text; ``frame``, ``time_ns`` and ``stop`` are integers, the others floats.
 TEXT_COLUMNS = ("stage", "camera", "status", "reason", "visibility", "overlay", "method")
 _INT_COLUMNS = ("frame", "time_ns", "stop")
+# Columns added after files were written without them: read as unknown (NaN) when absent.
+_LATER_COLUMNS = ("surface_offset_mm",)
 
 
 def overlay_name(frame: int, camera: str) -> str:
@@ -70,7 +73,9 @@ def overlay_name(frame: int, camera: str) -> str:
     return f"overlays/{int(frame):06d}_{camera}.png"
 
 
-def frame_row(result: TrackResult, capture: Any) -> dict[str, Any]:
+def frame_row(
+    result: TrackResult, capture: Any, *, surface_offset_mm: float = math.nan
+) -> dict[str, Any]:
     """The ``frames.csv`` row of one result and the capture it answers (typed values).
 
     Parameters
@@ -79,6 +84,8 @@ def frame_row(result: TrackResult, capture: Any) -> dict[str, Any]:
     capture : rovertrack.datasets.Capture
         Of the same frame and camera (``time_ns``, ``stop``, ``stage``, ``target_pixel_true``,
         ``target_visibility``).
+    surface_offset_mm : float
+        The answer's offset on the target's true surface (NaN: unknown).
 
     Returns
     -------
@@ -103,6 +110,7 @@ def frame_row(result: TrackResult, capture: Any) -> dict[str, Any]:
         u_true=float(t[0]),
         v_true=float(t[1]),
         err_px=err,
+        surface_offset_mm=float(surface_offset_mm),
         visibility=vis,
         overlay=overlay_name(result.frame, result.camera),
     )
@@ -133,13 +141,13 @@ def parse_row(cells: Mapping[str, str], where: str = "row") -> dict[str, Any]:
     DatasetError
         Naming ``where`` and the column: a missing column or a cell that is not a number.
     """
-    missing = [c for c in FRAME_COLUMNS if c not in cells]
+    missing = [c for c in FRAME_COLUMNS if c not in cells and c not in _LATER_COLUMNS]
     if missing:
         msg = f"{where}: missing column(s) {','.join(missing)}"
         raise DatasetError(msg)
     out: dict[str, Any] = {}
     for c in FRAME_COLUMNS:
-        cell = cells[c] if cells[c] is not None else ""
+        cell = cells.get(c) or ""
         if c in TEXT_COLUMNS:
             out[c] = str(cell)
             continue

@@ -11,7 +11,9 @@ and, as each image finishes:
   draw_overlay`), drawn from the row as read back from the file, so a resumed run draws the
   same picture.
 
-Then ``metrics.json`` (:func:`rovertrack.evaluation.metrics.traverse_metrics`, plus
+Each row carries the answer's offset on the target's true surface where the traverse has range
+maps (``surface_offset_mm``). Then ``metrics.json``
+(:func:`rovertrack.evaluation.metrics.traverse_metrics`, plus
 ``traverse``, ``runtime_s`` (the tracking stage's seconds, overlays excluded), ``params`` and
 ``provenance``). With ``resume=True`` finished work is kept (see :mod:`rovertrack.pipeline.state`
 for the granularity). Every file is written atomically.
@@ -29,7 +31,7 @@ from typing import Any
 
 from rovertrack import __version__
 from rovertrack.errors import DatasetError
-from rovertrack.fileio import atomic_write_text
+from rovertrack.fileio import atomic_write_text, ensure_dir
 from rovertrack.pipeline.frames import (
     FRAMES_NAME,
     as_written,
@@ -38,13 +40,23 @@ from rovertrack.pipeline.frames import (
     frame_row,
     read_frames,
 )
-from rovertrack.pipeline.state import RunState, clean_temporaries, sha256_text
+from rovertrack.pipeline.outdir import commit, prepare
+from rovertrack.pipeline.state import (
+    RunState,
+    clean_temporaries,
+    input_fingerprints,
+    inputs_digest,
+    save_inputs,
+    sha256_file,
+    sha256_text,
+)
 from rovertrack.provenance import provenance
 from rovertrack.tracking.params import TrackerParams
 
-__all__ = ["METRICS_NAME", "Progress", "TraverseOutcome", "Work", "run_traverse"]
+__all__ = ["ERROR_NAME", "METRICS_NAME", "Progress", "TraverseOutcome", "Work", "run_traverse"]
 
 METRICS_NAME = "metrics.json"
+ERROR_NAME = "error.txt"  # in OUT/NAME, only after a failed run (pipeline.batch writes it)
 #: ``progress(traverse_name, stage, done, total)``; stage is "tracking" or "overlays".
 Progress = Callable[[str, str, int, int], None]
 
@@ -110,7 +122,7 @@ class _Overlays:
 
     def __init__(self, tr: Any, out: Path, state: RunState, resume: bool, work: Work) -> None:
         self.tr, self.out, self.state, self.resume, self.work = tr, out, state, resume, work
-        (out / "overlays").mkdir(parents=True, exist_ok=True)
+        ensure_dir(out / "overlays")
 
     def __call__(self, row: dict[str, Any]) -> None:
         from rovertrack.datasets.images import write_picture
@@ -118,12 +130,15 @@ class _Overlays:
 
         name, key = str(row["overlay"]), content_key(row)
         path = self.out / name
-        if self.resume and self.state.overlays.get(name) == key and path.is_file():
+        saved = self.state.overlays.get(name, "")
+        # Kept only when drawn from the same row and its bytes are those written (a truncated
+        # or damaged PNG is drawn again).
+        if self.resume and saved.startswith(f"{key}:") and saved == f"{key}:{sha256_file(path)}":
             self.work.overlays_kept += 1
             return
         image, shape = _image_or_none(self.tr, row)
         write_picture(path, draw_overlay(image, row, shape=shape))
-        self.state.overlays[name] = key
+        self.state.overlays[name] = f"{key}:{sha256_file(path)}"
         self.state.save(self.out)
         self.work.overlays_drawn += 1
 
@@ -149,6 +164,7 @@ def _track(
     work: Work,
 ) -> list[dict[str, Any]]:
     """The tracking stage, streaming ``frames.csv`` and the overlays."""
+    from rovertrack.evaluation.metrics import image_surface_offset_mm
     from rovertrack.tracking import iter_track_traverse
 
     state.tracking = {"done": False}
@@ -160,7 +176,9 @@ def _track(
     for res in iter_track_traverse(
         tr, method=method, params=params, joint_sigma_rad=joint_sigma_rad
     ):
-        row = as_written(frame_row(res, tr.capture(res.frame, res.camera)))
+        cap = tr.capture(res.frame, res.camera)
+        offset = image_surface_offset_mm(tr, cap, res.pixel)
+        row = as_written(frame_row(res, cap, surface_offset_mm=offset))
         rows.append(row)
         atomic_write_text(out / FRAMES_NAME, format_rows(rows))
         work.tracked_images += 1
@@ -176,6 +194,8 @@ def _track(
         "rows": len(rows),
         "sha256": sha256_text(text),
         "seconds": seconds,
+        # validate's per-file checks of the images read (pipeline.checks.CheckedTraverse)
+        "input_problems": list(getattr(tr, "problems", [])),
     }
     state.save(out)
     return rows
@@ -192,6 +212,7 @@ def run_traverse(
     resume: bool = False,
     progress: Progress | None = None,
     command: list[str] | None = None,
+    check_inputs: bool = True,
 ) -> TraverseOutcome:
     """Run one traverse end to end into ``out_dir``; see the module docstring.
 
@@ -211,6 +232,10 @@ def run_traverse(
         Called after each image (see :data:`Progress`).
     command : list of str, optional
         The command line for the provenance (default ``sys.argv``).
+    check_inputs : bool
+        Refuse the traverse first when ``rovertrack validate`` rejects it without decoding
+        a file (:func:`~rovertrack.pipeline.checks.check_traverse`; the batch runner checks
+        every traverse before any work and passes False).
 
     Returns
     -------
@@ -221,29 +246,36 @@ def run_traverse(
     Raises
     ------
     DatasetError
-        An unreadable traverse, one without a designation.
+        An unreadable traverse, one without a designation, one validate rejects.
+    OutputError
+        ``out_dir`` or its partial folder cannot be made or swapped in.
     """
-    from rovertrack.datasets import open_traverse
-    from rovertrack.evaluation.metrics import traverse_metrics
+    from rovertrack.evaluation.metrics import capture_poses, traverse_metrics
+    from rovertrack.pipeline.checks import check_traverse, open_checked
 
-    src, out = Path(traverse), Path(out_dir)
+    src, final = Path(traverse), Path(out_dir)
     name = name or src.resolve().name
     params = TrackerParams() if params is None else params
-    out.mkdir(parents=True, exist_ok=True)
-    key = {
-        "traverse": str(src.resolve()),
-        "method": method,
-        "params": params.to_dict(),
-        "joint_sigma_rad": joint_sigma_rad,
-        "version": __version__,
-    }
+    if check_inputs:
+        check_traverse(src)
+    out = prepare(final, resume=resume, skip=frozenset({ERROR_NAME}))  # OUT/.NAME.partial
     work = Work()
-    if resume:
-        work.temporaries_removed = clean_temporaries(out)
-        state, work.note = RunState.load(out, key)
-    else:
-        state = RunState(key)
-    with open_traverse(src) as tr:
+    with open_checked(src) as tr:
+        inputs = input_fingerprints(tr)
+        key = {
+            "traverse": str(src.resolve()),
+            "inputs": inputs_digest(inputs),
+            "method": method,
+            "params": params.to_dict(),
+            "joint_sigma_rad": joint_sigma_rad,
+            "version": __version__,
+        }
+        if resume:
+            work.temporaries_removed = clean_temporaries(out)
+            state, work.note = RunState.load(out, key, inputs)
+        else:
+            state = RunState(key)
+        save_inputs(out, inputs)
         overlay = _Overlays(tr, out, state, resume, work)
         frames_path = out / FRAMES_NAME
         rows: list[dict[str, Any]] | None = None
@@ -285,16 +317,19 @@ def run_traverse(
             metrics = {
                 "traverse": name,
                 "traverse_path": str(src),
-                **traverse_metrics(rows, target_world=tr.target_world),
+                **traverse_metrics(rows, target_world=tr.target_world, poses=capture_poses(tr)),
                 "runtime_s": float(state.tracking.get("seconds", math.nan)),
                 "method": method,
                 "joint_sigma_rad": joint_sigma_rad,
                 "params": params.to_dict(),
                 "provenance": provenance(command),
             }
+            seen = list(state.tracking.get("input_problems") or [])
+            metrics["problems"] = [*seen, *metrics.get("problems", [])]
             atomic_write_text(metrics_path, json.dumps(metrics, indent=2) + "\n")
             state.metrics = {"frames_sha256": sha}
             state.save(out)
             work.metrics_written = True
+    commit(out, final)  # OUT/.NAME.partial -> OUT/NAME
     status = "problems" if metrics.get("problems") else "ok"
-    return TraverseOutcome(name, str(src), str(out), status, "", metrics, work)
+    return TraverseOutcome(name, str(src), str(final), status, "", metrics, work)

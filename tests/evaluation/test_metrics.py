@@ -330,3 +330,158 @@ def test_designation_floor_carries_the_bound_through_the_surface() -> None:
     assert math.isnan(
         designation_floor(img, model, rng_map, p, later, half_px=6, **noise).end_sigma_px
     )
+
+
+class _PlaneTraverse:
+    """What :func:`image_surface_offset_mm` reads of a traverse: a range map, a model, the
+    true target."""
+
+    def __init__(self, model: Any, rng: np.ndarray | None, target: np.ndarray) -> None:
+        self.model, self.rng, self.target_world = model, rng, target
+
+    def depth(self, capture: Any) -> np.ndarray | None:
+        return self.rng
+
+    def camera_model(self, capture: Any, frame: str, which: str) -> Any:
+        assert (frame, which) == ("rover", "true")
+        return self.model
+
+
+def _plane_capture(truth: np.ndarray, vis: str = "visible") -> Any:
+    return SimpleNamespace(
+        target_pixel_true=truth, target_visibility=vis, T_world_from_rover_true=np.eye(4)
+    )
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 60.0])
+def test_image_surface_offset_mm_is_the_distance_on_the_plane(tilt_deg: float) -> None:
+    """An answer a known distance from the target along the plane is that many mm off: 10 mm
+    head-on, 10 mm on the plane tilted 60 deg (where it is half the pixels)."""
+    from rovertrack.evaluation.metrics import image_surface_offset_mm
+
+    model, rng, normal, X = _plane_scene(tilt_deg)
+    along = np.cross(normal, [1.0, 0.0, 0.0])  # in the plane, in the tilted direction
+    for mm in (10.0, 3.0):
+        P = X + 1e-3 * mm * along / np.linalg.norm(along)
+        answer = model.project(P[None])[0]
+        q = model.project(X[None])[0]
+        tr = _PlaneTraverse(model, rng, X)
+        got = image_surface_offset_mm(tr, _plane_capture(q), answer)
+        assert got == pytest.approx(mm, abs=0.01)  # mm
+    assert image_surface_offset_mm(tr, _plane_capture(q), q) < 1e-6
+
+
+def test_image_surface_offset_mm_cancels_a_model_error() -> None:
+    """The answer and the true pixel are both cast through the same model: a model rotated
+    0.3 deg about its centre (a calibration error) gives the same offset."""
+    from rovertrack.evaluation.metrics import image_surface_offset_mm
+    from rovertrack.geometry.se3 import T_from_rotvec_t
+
+    model, rng, _, X = _plane_scene(30.0)
+    q = model.project(X[None])[0]
+    answer = q + np.array([1.5, -2.0])
+    exact = image_surface_offset_mm(_PlaneTraverse(model, rng, X), _plane_capture(q), answer)
+    wrong = model.transformed(T_from_rotvec_t([np.deg2rad(0.3), 0.0, 0.0], np.zeros(3)))
+    got = image_surface_offset_mm(_PlaneTraverse(wrong, rng, X), _plane_capture(q), answer)
+    assert exact > 30.0 and got == pytest.approx(exact, rel=1e-3)
+
+
+def test_image_surface_offset_mm_across_edges_and_when_unknown() -> None:
+    """An answer past the rock's edge on the ground behind is measured to what its pixel saw;
+    a true pixel on an edge uses the true target; no range map or a hidden target: NaN."""
+    from rovertrack.evaluation.metrics import image_surface_offset_mm
+
+    model, rng, _, X = _plane_scene(0.0)
+    q = model.project(X[None])[0]  # (99.5, 99.5)
+    rng[:, 110:] = 8.0  # behind the rock's edge at column 110: ground 3 m farther
+    tr = _PlaneTraverse(model, rng, X)
+    far = image_surface_offset_mm(tr, _plane_capture(q), [109.7, 99.0])  # nearest: (110, 99)
+    o, d = model.unproject(np.array([[110.0, 99.0]]))
+    assert far == pytest.approx(1e3 * np.linalg.norm(o[0] + 8.0 * d[0] - X), rel=1e-6)
+    rng[:, :100] *= 1.1  # now the true pixel (99.5) straddles an edge: the true target stands in
+    near = image_surface_offset_mm(_PlaneTraverse(model, rng, X), _plane_capture(q), [101.0, 99.5])
+    assert near == pytest.approx(1.5 * 5.0 / 300.0 * 1e3, rel=1e-3)
+    tr = _PlaneTraverse(model, None, X)
+    assert math.isnan(image_surface_offset_mm(tr, _plane_capture(q), q))
+    tr = _PlaneTraverse(model, rng, X)
+    assert math.isnan(image_surface_offset_mm(tr, _plane_capture(q, "occluded"), q))
+    assert math.isnan(image_surface_offset_mm(tr, _plane_capture(q), [np.nan, 1.0]))
+    assert math.isnan(image_surface_offset_mm(tr, _plane_capture(q), [900.0, 1.0]))
+
+
+def _pose(yaw_rad: float, xyz: list[float]) -> np.ndarray:
+    T = np.eye(4)
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:3, 3] = xyz
+    return T
+
+
+def _rover_run(drift: np.ndarray) -> tuple[list[dict], dict, np.ndarray]:
+    """Frames of a run whose last base-placement stop measures the target 3 mm off in its own
+    rover frame; the estimated poses are the true ones times ``drift``."""
+    target = np.array([12.0, 4.0, 0.3])
+    T_true = {5: _pose(0.4, [10.0, 3.0, 0.0]), 6: _pose(0.45, [10.6, 3.4, 0.0])}
+    poses = {(k, "hazcam_front_left"): (drift @ T, T) for k, T in T_true.items()}
+    measured = np.linalg.solve(T_true[6], np.append(target, 1.0))[:3] + np.array([0.003, 0, 0])
+    world = (drift @ T_true[6] @ np.append(measured, 1.0))[:3]
+    xyz = {f"point_world_{a}_m": float(v) for a, v in zip("xyz", world, strict=True)}
+    frames = [
+        _frame(0, "mast_left", "panorama", "tracked", 0.0, reason="designated"),
+        _frame(5, "hazcam_front_left", "base_placement", "tracked", 0.4),
+        _frame(6, "hazcam_front_left", "base_placement", "tracked", 0.3, **xyz),
+    ]
+    return frames, poses, target
+
+
+def test_target_err_rover_mm_is_blind_to_the_pose_drift() -> None:
+    """A 0.5 m, 3 deg drift of the estimated pose moves target_err_m to about half a metre;
+    the rover-frame figure stays the 3 mm the body stereo measured it off by."""
+    from rovertrack.evaluation.metrics import traverse_metrics
+
+    frames, poses, target = _rover_run(np.eye(4))
+    m = traverse_metrics(frames, target_world=target, poses=poses)
+    assert m["target_err_m"] == pytest.approx(0.003, abs=1e-9)
+    assert m["target_err_rover_mm"] == pytest.approx(3.0, abs=1e-6)
+    assert m["target_err_rover_frame"] == 6
+    frames, poses, target = _rover_run(_pose(np.deg2rad(3.0), [0.5, -0.2, 0.0]))
+    m = traverse_metrics(frames, target_world=target, poses=poses)
+    assert m["target_err_m"] > 0.4  # m: the drift
+    assert m["target_err_rover_mm"] == pytest.approx(3.0, abs=1e-6)
+    assert traverse_metrics(frames, target_world=target)["target_err_rover_mm"] is None
+
+
+def test_target_err_rover_mm_holds_the_odometry_since_the_last_verified_point() -> None:
+    """The last stop lost: the rover's belief is the point verified at the stop before, moved
+    by its odometry; a drift of the last move (2 cm) adds to it."""
+    from rovertrack.evaluation.metrics import traverse_metrics
+
+    frames, poses, target = _rover_run(np.eye(4))
+    xyz = {k: frames[2][k] for k in ("point_world_x_m", "point_world_y_m", "point_world_z_m")}
+    frames[1].update(xyz)
+    frames[2].update(status="lost", point_world_x_m=math.nan)
+    T_est, T_true = poses[(6, "hazcam_front_left")]
+    slip = _pose(0.0, [-0.02, 0.0, 0.0])  # the rover thinks it is 2 cm behind where it is
+    poses[(6, "hazcam_front_left")] = (T_est @ slip, T_true)
+    m = traverse_metrics(frames, target_world=target, poses=poses)
+    assert m["target_err_m"] == pytest.approx(0.003, abs=1e-9)  # the world point did not move
+    assert m["target_err_rover_mm"] == pytest.approx(23.0, abs=1e-6)  # 3 mm + 2 cm along x
+
+
+def test_traverse_metrics_surface_offsets() -> None:
+    from rovertrack.evaluation.metrics import traverse_metrics
+
+    frames = [
+        _frame(0, "mast_left", "panorama", "tracked", 0.0, reason="designated",
+               surface_offset_mm=0.0),
+        _frame(1, "mast_left", "approach", "tracked", 0.5, surface_offset_mm=4.0),
+        _frame(2, "mast_left", "handoff", "tracked", 0.2, surface_offset_mm=1.0),
+        _frame(3, "hazcam_front_left", "handoff", "lost", math.nan, surface_offset_mm=math.nan),
+        _frame(4, "hazcam_front_left", "base_placement", "tracked", 0.3, surface_offset_mm=2.0),
+    ]  # fmt: skip
+    m = traverse_metrics(frames)
+    assert m["final_surface_offset_mm"] == 1.0  # the last mast image
+    assert m["median_surface_offset_mm"] == 2.0  # 4, 1, 2: the designation left out
+    assert m["p95_surface_offset_mm"] == pytest.approx(np.percentile([4.0, 1.0, 2.0], 95))
+    del frames[2]["surface_offset_mm"]  # a frames.csv written before the column: unknown
+    assert traverse_metrics(frames)["final_surface_offset_mm"] is None

@@ -56,6 +56,17 @@ def test_report_is_self_contained(small_run: Path) -> None:
     assert len(re.findall(r"data-full=\"data:image/jpeg;base64,", text)) == 8
 
 
+def test_report_shows_the_figures_in_mm_before_the_pixels(small_run: Path) -> None:
+    """The simulated traverse has range maps: the surface offsets (mm) and the rover-frame
+    target are in the table, each physical figure ahead of its pixel one, and plotted."""
+    text = write_report(small_run).read_text()
+    keys = ("final_surface_offset_mm", "final_err_px", "target_err_rover_mm", "target_err_m")
+    at = [text.index(f'<td class="l">{k}</td>') for k in keys]
+    assert at == sorted(at)
+    assert 'alt="surface offset per frame of small"' in text
+    assert "target in the rover frame" in text
+
+
 def test_report_renders_in_headless_chromium(small_run: Path, tmp_path: Path) -> None:
     exe = _chromium()
     if exe is None:
