@@ -15,6 +15,7 @@ __all__ = [
     "ConfigError",
     "DatasetError",
     "FrameGraphError",
+    "OutputError",
     "RovertrackError",
     "ShapeError",
 ]
@@ -45,6 +46,15 @@ class ConfigError(RovertrackError, ValueError):
 
 class DatasetError(RovertrackError, ValueError):
     """A traverse (manifest, table, image) is malformed or inconsistent."""
+
+
+class OutputError(RovertrackError):
+    """An output file or folder cannot be written (a missing or read-only folder, a full disk).
+
+    The message names the file the command meant to write (never a temporary name) and the
+    operating system's reason, e.g. ``"out/o.csv: cannot write the file (No space left on
+    device)"``.
+    """
 
 
 class FrameGraphError(RovertrackError, KeyError):

@@ -17,8 +17,8 @@ cahvore        ... CAHVORE text                        .cahvore                 
 pds3           PDS3 label (attached or detached)       .lbl, .img               JPL
 vicar          VICAR label                             .vic                     no
 m2020_json     Mars 2020 raw-image metadata JSON       .json                    JPL
-opencv_yaml    OpenCV FileStorage YAML                 .yaml, .yml              pinhole
-ros_yaml       ROS camera_info YAML                    .yaml, .yml              pinhole
+opencv_yaml    OpenCV FileStorage YAML                 .yaml, .yml              pinhole, fisheye
+ros_yaml       ROS camera_info YAML                    .yaml, .yml              pinhole, fisheye
 =============  ======================================  =======================  ========
 
 "JPL" is CAHV, CAHVOR and CAHVORE; a distortion-free pinhole is written to the JPL
@@ -38,8 +38,8 @@ from typing import Any, BinaryIO
 from rovertrack.calib.base import CameraModel
 from rovertrack.calib.formats import jpl_kind
 from rovertrack.calib.formats.pds3 import looks_like_pds3, parse_vicar_label
-from rovertrack.errors import CalibrationError
-from rovertrack.fileio import atomic_write_text
+from rovertrack.errors import CalibrationError, OutputError
+from rovertrack.fileio import atomic_write_text, open_input
 
 __all__ = ["FORMATS", "detect_format", "read_camera_model", "write_camera_model"]
 
@@ -78,10 +78,10 @@ _ALL = (
             "format_m2020_json", _JPL),
     _Format("opencv_yaml", "OpenCV FileStorage YAML", (".yaml", ".yml"),
             f"{_PKG}.opencv_yaml", "looks_like_opencv_yaml", "parse_opencv_yaml",
-            "format_opencv_yaml", ("PINHOLE",)),
+            "format_opencv_yaml", ("PINHOLE", "FISHEYE")),
     _Format("ros_yaml", "ROS camera_info YAML", (".yaml", ".yml"), f"{_PKG}.ros_yaml",
             "looks_like_ros_camera_info", "parse_ros_camera_info",
-            "format_ros_camera_info", ("PINHOLE",)),
+            "format_ros_camera_info", ("PINHOLE", "FISHEYE")),
 )  # fmt: skip
 
 #: The formats by name.
@@ -155,7 +155,7 @@ def _read_pds3(f: BinaryIO, head: bytes) -> str:
 
 
 def _read_text(path: Path) -> str:
-    with path.open("rb") as f:
+    with open_input(path) as f:  # a FIFO or a device is refused, not waited on
         head = f.read(_PROBE)
         if not head.strip(b" \t\r\n\x00"):
             msg = f"{path}: empty file"
@@ -366,7 +366,6 @@ def write_camera_model(
         raise CalibrationError(msg) from err
     try:
         atomic_write_text(p, text)
-    except OSError as err:
-        msg = f"{p}: cannot write the file ({err.strerror or err})"
-        raise CalibrationError(msg) from err
+    except OutputError as err:  # "<p>: cannot write the file (<reason>)"
+        raise CalibrationError(str(err)) from err
     return p

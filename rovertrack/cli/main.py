@@ -33,6 +33,11 @@ _COMMANDS: dict[str, tuple[str, str, str]] = {
         "Hand the target from the mast to a body camera at one stop (dense stereo).",
     ),
     "import": ("rovertrack.cli.importers", "import_group", "Import traverses (PDS3 products)."),
+    "init": (
+        "rovertrack.cli.datasets",
+        "init",
+        "Write a traverse template (manifest and table header) from a rover description.",
+    ),
     "point": ("rovertrack.cli.pointing", "point", "Exact mast pointing: pan/tilt onto a pixel."),
     "report": (
         "rovertrack.cli.pipeline",
@@ -102,8 +107,26 @@ def cli() -> None:
     """Re-run a planetary rover's target tracking offline on recorded traverses."""
 
 
+EXIT_TERMINATED = 128 + 15  # the shell's code for SIGTERM
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    """SIGTERM as an exception in the main thread, so that ``finally`` and ``except
+    BaseException`` blocks run (an atomic write removes its temporary file) before the exit."""
+    raise SystemExit(EXIT_TERMINATED)
+
+
+def install_sigterm_handler() -> None:
+    """Make SIGTERM end the process through :class:`SystemExit` (exit code 143) instead of
+    killing it where it stands; called by :func:`main` (the main thread only)."""
+    import signal
+
+    signal.signal(signal.SIGTERM, _on_sigterm)
+
+
 def main() -> None:
     """Console-script entry point."""
+    install_sigterm_handler()
     cli(prog_name="rovertrack")
 
 

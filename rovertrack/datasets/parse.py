@@ -29,6 +29,7 @@ from rovertrack.datasets.schema import (
     MANIFEST_NAME,
     Capture,
     DesignationSpec,
+    RangeSpec,
     RowParser,
     Sink,
     load_yaml,
@@ -36,6 +37,7 @@ from rovertrack.datasets.schema import (
     schema_errors,
 )
 from rovertrack.errors import DatasetError, RovertrackError
+from rovertrack.fileio import open_input, reason
 
 __all__ = ["Loaded", "load", "strip_root"]
 
@@ -43,6 +45,12 @@ __all__ = ["Loaded", "load", "strip_root"]
 def strip_root(text: str, root: Path) -> str:
     """A message with the traverse folder's absolute prefix removed."""
     return text.replace(f"{root.resolve()}{os.sep}", "")
+
+
+def _read_all(path: Path) -> bytes:
+    """The bytes of a regular file (a FIFO or a device is refused: OSError, never a hang)."""
+    with open_input(path) as f:
+        return f.read()
 
 
 def _readonly(a: NDArray[Any]) -> NDArray[Any]:
@@ -89,15 +97,36 @@ def _load_rig(loaded: Loaded, rover: Mapping[str, Any], report: Sink) -> None:
         report(MANIFEST_NAME, str(err))
 
 
+def _range_spec(root: Path, d: Any, report: Sink) -> RangeSpec | None:
+    """``designation.range`` (already schema-checked) as a :class:`RangeSpec`."""
+    if not isinstance(d, Mapping):
+        return None
+    rel = d.get("path")
+    if rel is not None:
+        found = path_problem(root, rel)
+        if isinstance(found, str):
+            report(f"{MANIFEST_NAME}: designation.range.path", found)
+            return None
+    origin = tuple(float(x) for x in d.get("origin_enu_m", (0.0, 0.0, 0.0)))
+    return RangeSpec(
+        str(d["source"]),
+        float(d["sigma_m"]),
+        float(d.get("range_m", float("nan"))),
+        None if rel is None else str(rel),
+        (origin[0], origin[1], origin[2]),
+    )
+
+
 def _load_manifest(loaded: Loaded, report: Sink) -> None:
     path = loaded.root / MANIFEST_NAME
     try:
-        text = path.read_bytes().decode("utf-8-sig")
+        text = _read_all(path).decode("utf-8-sig")
     except FileNotFoundError:
         report(MANIFEST_NAME, "missing: a traverse folder holds a traverse.yaml manifest")
         return
     except (OSError, UnicodeDecodeError) as err:
-        report(MANIFEST_NAME, f"cannot read the file ({err})")
+        why = reason(err) if isinstance(err, OSError) else str(err)
+        report(MANIFEST_NAME, f"cannot read the file ({why})")
         return
     try:
         manifest = load_yaml(text, MANIFEST_NAME)
@@ -128,7 +157,10 @@ def _load_manifest(loaded: Loaded, report: Sink) -> None:
                 f"no camera {des['camera']!r}; cameras: {cams}",
             )
         else:
-            loaded.designation = DesignationSpec(int(des["frame"]), des["camera"], _readonly(pixel))
+            spec = _range_spec(loaded.root, des.get("range"), report)
+            loaded.designation = DesignationSpec(
+                int(des["frame"]), des["camera"], _readonly(pixel), spec
+            )
     target = manifest.get("target")
     if isinstance(target, dict) and "target" not in broken:
         pos = np.array(target["position_world_m"], dtype=np.float64)
@@ -148,9 +180,10 @@ def _load_table(loaded: Loaded, report: Sink) -> None:
         report(f"{MANIFEST_NAME}: captures", path)
         return
     try:
-        text = path.read_bytes().decode("utf-8-sig")
+        text = _read_all(path).decode("utf-8-sig")
     except (OSError, UnicodeDecodeError) as err:
-        report(manifest["captures"], f"cannot read the file ({strip_root(str(err), root)})")
+        why = reason(err) if isinstance(err, OSError) else strip_root(str(err), root)
+        report(manifest["captures"], f"cannot read the file ({why})")
         return
     name = manifest["captures"]
     rows = csv.reader(io.StringIO(text, newline=""))

@@ -14,7 +14,9 @@ import yaml
 
 from rovertrack.calib.base import CameraModel
 from rovertrack.calib.rig import Rig
+from rovertrack.configvalues import load_yaml
 from rovertrack.errors import CalibrationError, DatasetError, FrameGraphError
+from rovertrack.fileio import read_text
 
 __all__ = ["read_rover_file"]
 
@@ -31,11 +33,9 @@ def read_rover_file(path: str | Path) -> Rig:
     p = Path(path)
     if p.is_dir():
         p = p / "traverse.yaml"
+    p, text = read_text(p, what="the rover description")  # a FIFO is refused, not waited on
     try:
-        doc = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except OSError as err:
-        msg = f"{p}: cannot read the rover description: {err.strerror or err}"
-        raise DatasetError(msg) from err
+        doc = load_yaml(text)  # 6e-1 is a number, as in YAML 1.2
     except yaml.YAMLError as err:
         msg = f"{p}: not valid YAML: {err}"
         raise DatasetError(msg) from err

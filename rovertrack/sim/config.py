@@ -18,8 +18,9 @@ from typing import Any, TypeVar
 
 import yaml
 
-from rovertrack.configvalues import coerce
+from rovertrack.configvalues import coerce, load_yaml, parse_value
 from rovertrack.errors import ConfigError, RovertrackError
+from rovertrack.fileio import read_text
 from rovertrack.sim.render import RenderConfig
 from rovertrack.sim.terrain import TerrainConfig
 
@@ -268,12 +269,7 @@ def _parse_set(item: str) -> tuple[list[str], Any]:
     if not sep or not key:
         msg = f"--set {item!r}: expected key=value, e.g. scenario.step_m=0.7"
         raise ConfigError(msg)
-    try:
-        value = yaml.safe_load(text) if text.strip() else None
-    except yaml.YAMLError as err:
-        msg = f"--set {key}: cannot parse value {text!r}: {err}"
-        raise ConfigError(msg) from err
-    return key.split("."), value
+    return key.split("."), parse_value(key, text)
 
 
 def _nest(parts: list[str], value: Any) -> dict[str, Any]:
@@ -313,12 +309,9 @@ def load_config(
         raise ConfigError(msg)
     cfg = _build(SimConfig, PRESETS[preset], "", SimConfig())
     if config_file is not None:
-        path = Path(config_file)
+        path, text = read_text(config_file, error=ConfigError, what="the config file")
         try:
-            doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-        except OSError as err:
-            msg = f"{path}: cannot read the config file: {err.strerror}"
-            raise ConfigError(msg) from err
+            doc = load_yaml(text)
         except yaml.YAMLError as err:
             msg = f"{path}: not valid YAML: {err}"
             raise ConfigError(msg) from err

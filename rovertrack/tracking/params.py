@@ -12,13 +12,13 @@ import dataclasses
 import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, get_type_hints
 
 import yaml
 
-from rovertrack.configvalues import coerce, show
+from rovertrack.configvalues import coerce, load_yaml, parse_value, show
 from rovertrack.errors import ConfigError
+from rovertrack.fileio import read_text
 
 __all__ = ["LK_COMBINE", "TrackerParams", "load_params"]
 
@@ -409,13 +409,10 @@ def load_params(
     """
     params = TrackerParams()
     if path is not None:
-        p = Path(path)
+        p, text = read_text(path, error=ConfigError, what="the parameter file")
         try:
-            doc = yaml.safe_load(p.read_text(encoding="utf-8"))
-        except OSError as err:
-            msg = f"{p}: cannot read the parameter file: {err.strerror}"
-            raise ConfigError(msg) from err
-        except (yaml.YAMLError, UnicodeDecodeError) as err:
+            doc = load_yaml(text)
+        except yaml.YAMLError as err:
             msg = f"{p}: not valid YAML or JSON: {err}"
             raise ConfigError(msg) from err
         params = params.updated(doc if doc is not None else {}, str(p))
@@ -425,10 +422,6 @@ def load_params(
         if not sep or not key:
             msg = f"--set {item!r}: expected key=value, e.g. ncc_min_score=0.7"
             raise ConfigError(msg)
-        try:
-            value = yaml.safe_load(text)
-        except yaml.YAMLError as err:
-            msg = f"--set {key}: cannot parse value {text!r}: {err}"
-            raise ConfigError(msg) from err
+        value = parse_value(key, text)
         params = params.updated({key: value}, "--set")
     return params

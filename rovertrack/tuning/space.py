@@ -40,8 +40,9 @@ from typing import Any, Literal, get_args, get_origin, get_type_hints
 
 import yaml
 
-from rovertrack.configvalues import show
+from rovertrack.configvalues import load_yaml, show
 from rovertrack.errors import ConfigError
+from rovertrack.fileio import read_text
 from rovertrack.tracking.params import TrackerParams
 
 __all__ = ["KINDS", "ParamSpec", "SearchSpace", "default_space_path", "load_space", "parse_space"]
@@ -269,12 +270,10 @@ def load_space(path: str | os.PathLike[str] | None = None) -> SearchSpace:
     True
     """
     p = default_space_path() if path is None else Path(path)
+    _, text = read_text(p, error=ConfigError, what="the search-space file")
     try:
-        doc = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except OSError as err:
-        msg = f"{p}: cannot read the search-space file: {err.strerror}"
-        raise ConfigError(msg) from err
-    except (yaml.YAMLError, UnicodeDecodeError) as err:
+        doc = load_yaml(text)
+    except yaml.YAMLError as err:
         msg = f"{p}: not valid YAML: {err}"
         raise ConfigError(msg) from err
     return parse_space(doc, str(p))

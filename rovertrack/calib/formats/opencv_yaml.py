@@ -47,6 +47,7 @@ from rovertrack import __version__
 from rovertrack.calib.base import FloatArray
 from rovertrack.calib.fisheye import FisheyeModel
 from rovertrack.calib.pinhole import PinholeModel
+from rovertrack.configvalues import add_number_resolver
 from rovertrack.errors import CalibrationError
 
 __all__ = ["format_opencv_yaml", "looks_like_opencv_yaml", "parse_opencv_yaml"]
@@ -105,6 +106,7 @@ def _construct_opencv_matrix(loader: yaml.SafeLoader, node: yaml.Node) -> _OpenC
 
 _Loader.add_constructor(_OPENCV_MATRIX_TAG, _construct_opencv_matrix)
 _Loader.add_constructor(_OPENCV_ND_MATRIX_TAG, _construct_opencv_matrix)
+add_number_resolver(_Loader)  # 6e-1 and 1e12 are numbers, as in YAML 1.2
 
 
 # --------------------------------------------------------------- shared helpers
