@@ -3,7 +3,8 @@
 Conventions (see ``docs/conventions.md``):
 
 * A rectified pair is two :class:`~rovertrack.calib.cahv.CAHV` models with the same orientation
-  and the same camera matrix (one focal length, principal point at the image centre); their
+  and the same camera matrix (one focal length; the principal point at the image centre, or
+  off it for tiles and subframes whose optical axis lies outside the delivered images); their
   centres are the original ones, so the baseline lies along the rectified x axis and a 3D point
   has the same row ``v`` in both images.
 * Disparity is ``d = u_left - u_right`` in rectified pixels, positive for points in front, as
@@ -116,23 +117,77 @@ def _in_image(model: CameraModel, points: FloatArray) -> NDArray[np.bool_]:
         )
 
 
-def _chebyshev_scales(
-    model: CameraModel, R: FloatArray, c: FloatArray, half: FloatArray, range_m: float
-) -> FloatArray:
-    """Scale ``1/f`` at which each border pixel of ``model`` meets the rectified image border.
+def _border_xy(model: CameraModel, R: FloatArray, c: FloatArray, range_m: float) -> FloatArray:
+    """Normalised rectified coordinates ``(x, y)`` of ``model``'s border pixels, (N, 2).
 
-    The rectified pixel-centre rectangle at scale ``a`` spans ``|x| <= a cx, |y| <= a cy`` in
-    normalised coordinates; a border pixel at ``(x, y)`` lies on it for
-    ``a = max(|x| / cx, |y| / cy)``. Rays that do not point forward give ``inf``.
+    Rays that do not point forward (or do not unproject) give ``inf``.
     """
     o, d = model.unproject(_boundary_pixels(model.width, model.height))
     r = _FAR_M if np.isinf(range_m) else range_m
     q = (o + r * d - c) @ R  # rectified-frame coordinates
     with np.errstate(divide="ignore", invalid="ignore"):
         xy = q[:, :2] / q[:, 2:3]
-        s = np.max(np.abs(xy) / half, axis=1)
-    s[~(q[:, 2] > 0) | ~np.isfinite(s)] = np.inf
-    return s
+    xy[~(q[:, 2] > 0) | ~np.all(np.isfinite(xy), axis=1)] = np.inf
+    return np.asarray(xy, dtype=np.float64)
+
+
+def _chebyshev_scales(xy: FloatArray, half: FloatArray, centre: FloatArray) -> FloatArray:
+    """Scale ``1/f`` at which each border point ``xy`` (N, 2) meets the rectified image border.
+
+    The rectified pixel-centre rectangle at scale ``a`` centred on ``centre`` spans
+    ``|x - x0| <= a cx, |y - y0| <= a cy`` in normalised coordinates; a border pixel at
+    ``(x, y)`` lies on it for ``a = max(|x - x0| / cx, |y - y0| / cy)``.
+    """
+    with np.errstate(invalid="ignore"):
+        s = np.max(np.abs(xy - centre) / half, axis=1)
+    s[~np.isfinite(s)] = np.inf
+    return np.asarray(s, dtype=np.float64)
+
+
+def _view_centre(
+    originals: tuple[CameraModel, CameraModel],
+    centres: tuple[FloatArray, FloatArray],
+    R: FloatArray,
+    fov: str,
+    range_m: float,
+) -> FloatArray:
+    """Normalised rectified coordinates ``(x0, y0)`` of the rectified image's centre pixel.
+
+    ``(0, 0)`` (the rectified optical axis, the mean of the two axes) when both original images
+    see it, so that the principal point is the image centre. Otherwise (a tile or subframe whose
+    principal point lies outside the delivered image) the middle of what the images see: for
+    ``"inside"`` the mean of the two images' centre-pixel rays, for ``"all"`` the middle of the
+    box that holds both images' borders. The orientation stays (the rectified image plane
+    parallel to the mean sensor plane), so a tile is rectified as a crop of its full frame:
+    turning the plane towards the tile instead keystones it (the Mars 2020 left Navcam tile
+    then keeps a 25 % smaller field of view).
+    """
+    axis_seen = all(
+        bool(_in_image(m, _rect_points(R, c, np.zeros((1, 2)), range_m))[0])
+        for m, c in zip(originals, centres, strict=True)
+    )
+    if axis_seen:
+        return np.zeros(2)
+    if fov == "all":
+        xy = np.concatenate(
+            [_border_xy(m, R, c, range_m) for m, c in zip(originals, centres, strict=True)]
+        )
+        if not np.all(np.isfinite(xy)):
+            return np.zeros(2)  # _fit_inverse_focal says why no pinhole image holds it
+        return np.asarray(0.5 * (xy.min(axis=0) + xy.max(axis=0)), dtype=np.float64)
+    r = _FAR_M if np.isinf(range_m) else range_m
+    mean = np.zeros(3)
+    for m, c in zip(originals, centres, strict=True):
+        o, d = m.unproject([(m.width - 1) / 2.0, (m.height - 1) / 2.0])
+        q = (np.asarray(o) + r * np.asarray(d) - c) @ R
+        if not (np.all(np.isfinite(q)) and q[2] > 0):
+            msg = (
+                "rectify_pair: the centre pixel of an original image does not look forward "
+                "along the rectified axis; the cameras share no field of view"
+            )
+            raise CalibrationError(msg)
+        mean += q / np.linalg.norm(q)
+    return np.asarray(mean[:2] / mean[2], dtype=np.float64)
 
 
 def _fit_inverse_focal(
@@ -143,11 +198,16 @@ def _fit_inverse_focal(
     height: int,
     fov: str,
     range_m: float,
+    centre: FloatArray,
 ) -> float:
-    """``1 / focal_px`` of the rectified pair for ``fov`` ("inside" or "all")."""
+    """``1 / focal_px`` of the rectified pair for ``fov`` ("inside" or "all").
+
+    ``centre`` is the normalised rectified ``(x0, y0)`` of the rectified image's centre pixel.
+    """
     half = np.array([max((width - 1) / 2.0, 0.5), max((height - 1) / 2.0, 0.5)])
     scales = [
-        _chebyshev_scales(m, R, c, half, range_m) for m, c in zip(originals, centres, strict=True)
+        _chebyshev_scales(_border_xy(m, R, c, range_m), half, centre)
+        for m, c in zip(originals, centres, strict=True)
     ]
     if fov == "all":
         a_out = max(float(np.max(s)) for s in scales)
@@ -165,7 +225,7 @@ def _fit_inverse_focal(
 
     def fits(a: float) -> bool:
         return all(
-            bool(np.all(_in_image(m, _rect_points(R, c, border * a, range_m))))
+            bool(np.all(_in_image(m, _rect_points(R, c, border * a + centre, range_m))))
             for m, c in zip(originals, centres, strict=True)
         )
 
@@ -179,8 +239,9 @@ def _fit_inverse_focal(
         lo *= 0.5
     else:
         msg = (
-            "rectify_pair: the rectified optical axis (mean of the two axes) falls outside an "
-            "original image; the cameras share no field of view"
+            "rectify_pair: the rectified image's centre (the mean optical axis, or the middle "
+            "of what the images see) falls outside an original image; the cameras share no "
+            "field of view"
         )
         raise CalibrationError(msg)
     for _ in range(20):
@@ -218,6 +279,9 @@ class RectifiedPair:
         Range along the rectified rays at which a non-central original model (CAHVORE) is
         evaluated for the remap tables; ``inf`` for directions only. Central models do not
         depend on it.
+    principal_point_px : (float, float) or None
+        ``(cx, cy)`` of both rectified models, pixels; None for the image centre
+        (:attr:`principal_point` resolves it).
     """
 
     left: CAHV
@@ -228,6 +292,7 @@ class RectifiedPair:
     focal_px: float
     T_frame_from_rect: FloatArray
     nominal_range_m: float = np.inf
+    principal_point_px: tuple[float, float] | None = None
     _tables: dict[str, tuple[NDArray[np.float32], NDArray[np.float32]]] = field(
         default_factory=dict, init=False, repr=False
     )
@@ -241,6 +306,19 @@ class RectifiedPair:
     def image_size(self) -> tuple[int, int]:
         """``(width, height)`` of the rectified images, pixels."""
         return self.left.image_size
+
+    @property
+    def principal_point(self) -> tuple[float, float]:
+        """``(cx, cy)`` of the rectified models, pixels: the pixel of the rectified optical axis.
+
+        The image centre ``((W - 1) / 2, (H - 1) / 2)`` unless the originals do not both see
+        the mean optical axis (tiles, subframes): normalised rectified coordinates of a pixel
+        are ``((u - cx) / f, (v - cy) / f)``.
+        """
+        if self.principal_point_px is not None:
+            return self.principal_point_px
+        w, h = self.image_size
+        return ((w - 1) / 2.0, (h - 1) / 2.0)
 
     def remap_tables(
         self, which: Which = "left"
@@ -275,7 +353,7 @@ class RectifiedPair:
         )
         R = self.T_frame_from_rect[:3, :3]
         w, h = rect.width, rect.height
-        xy = (rect.pixel_grid() - np.array([(w - 1) / 2.0, (h - 1) / 2.0])) / self.focal_px
+        xy = (rect.pixel_grid() - np.array(self.principal_point)) / self.focal_px
         uv = np.empty((len(xy), 2))
         for i in range(0, len(xy), _CHUNK):
             pts = _rect_points(R, rect.c, xy[i : i + _CHUNK], self.nominal_range_m)
@@ -362,6 +440,7 @@ class RectifiedPair:
             focal_px=self.focal_px,
             T_frame_from_rect=T_rect,
             nominal_range_m=self.nominal_range_m,
+            principal_point_px=self.principal_point_px,
         )
         object.__setattr__(out, "_tables", self._tables)
         return out
@@ -387,7 +466,13 @@ def rectify_pair(
 
     The common orientation has x along the baseline ``C_right - C_left``, z the mean of the two
     optical axes made perpendicular to x, and ``y = z x x``. Both models get the camera matrix
-    ``[[f, 0, (W-1)/2], [0, f, (H-1)/2], [0, 0, 1]]`` and keep their centres.
+    ``[[f, 0, cx], [0, f, cy], [0, 0, 1]]`` and keep their centres. The principal point
+    ``(cx, cy)`` is the image centre ``((W-1)/2, (H-1)/2)`` when both original images see the
+    rectified axis. When one does not (a tile or a subframe of a larger sensor, whose principal
+    point lies outside the delivered image, as Mars 2020 Navcam tiles), the rectified image is
+    centred on what the images see instead (on the mean of their centre pixels' rays for
+    ``"inside"``, in the middle of their borders for ``"all"``) and the principal point lies
+    off its centre, possibly outside it (:attr:`RectifiedPair.principal_point`).
 
     Parameters
     ----------
@@ -469,9 +554,12 @@ def rectify_pair(
         raise CalibrationError(msg)
     w, h = int(w), int(h)
 
-    a = _fit_inverse_focal((left, right), (c_l, c_r), R, w, h, fov, nominal_range_m)
+    centre = _view_centre((left, right), (c_l, c_r), R, fov, nominal_range_m)
+    a = _fit_inverse_focal((left, right), (c_l, c_r), R, w, h, fov, nominal_range_m, centre)
     f = 1.0 / a
-    K = np.array([[f, 0.0, (w - 1) / 2.0], [0.0, f, (h - 1) / 2.0], [0.0, 0.0, 1.0]])
+    # the centre pixel sees normalised (x0, y0): cx = (W-1)/2 - x0 f (exactly the centre at 0)
+    cx, cy = (w - 1) / 2.0 - float(centre[0]) * f, (h - 1) / 2.0 - float(centre[1]) * f
+    K = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
     T_l = np.eye(4)
     T_l[:3, :3], T_l[:3, 3] = R, c_l
     T_r = T_l.copy()
@@ -486,6 +574,7 @@ def rectify_pair(
         focal_px=f,
         T_frame_from_rect=T_l,
         nominal_range_m=float(nominal_range_m),
+        principal_point_px=None if not np.any(centre) else (cx, cy),
     )
 
 
@@ -867,8 +956,9 @@ def _rect_depth_and_xy(pair: RectifiedPair, disparity_map: ArrayLike) -> tuple[F
         msg = f"disparity_map: expected shape ({h}, {w}) (the rectified image), got {d.shape}"
         raise ShapeError(msg)
     z = disparity_to_depth(d, pair.focal_px, pair.baseline_m)
-    x = (np.arange(w, dtype=np.float64) - (w - 1) / 2.0) / pair.focal_px
-    y = (np.arange(h, dtype=np.float64) - (h - 1) / 2.0) / pair.focal_px
+    cx, cy = pair.principal_point
+    x = (np.arange(w, dtype=np.float64) - cx) / pair.focal_px
+    y = (np.arange(h, dtype=np.float64) - cy) / pair.focal_px
     return z, x[None, :], y[:, None]
 
 

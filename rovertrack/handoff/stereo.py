@@ -219,10 +219,10 @@ class StereoCloud:
         disp = plane_disparity(self.disparity, (r[0] - u0, r[1] - v0), radius_px=radius_px)
         if not disp > 0:
             return nan3
-        W, H = pair.image_size
+        cx, cy = pair.principal_point
         z = pair.focal_px * pair.baseline_m / disp
-        x = (r[0] - (W - 1) / 2.0) / pair.focal_px
-        y = (r[1] - (H - 1) / 2.0) / pair.focal_px
+        x = (r[0] - cx) / pair.focal_px
+        y = (r[1] - cy) / pair.focal_px
         T = pair.T_frame_from_rect
         out: FloatArray = T[:3, :3] @ np.array([x * z, y * z, z]) + T[:3, 3]
         return out
@@ -441,11 +441,11 @@ def _tables(
         (pair.left, pair.original_left) if which == "left" else (pair.right, pair.original_right)
     )
     u0, v0, u1, v1 = box
-    W, H = pair.image_size
+    cx, cy = pair.principal_point
     f = pair.focal_px
     # Rectified rays directly (K and the common orientation), as rectify_pair built them.
-    x = (np.arange(u0, u1, dtype=np.float64) - (W - 1) / 2.0) / f
-    y = (np.arange(v0, v1, dtype=np.float64) - (H - 1) / 2.0) / f
+    x = (np.arange(u0, u1, dtype=np.float64) - cx) / f
+    y = (np.arange(v0, v1, dtype=np.float64) - cy) / f
     xx, yy = np.meshgrid(x, y)
     R = pair.T_frame_from_rect[:3, :3]
     d = np.stack([xx.ravel(), yy.ravel(), np.ones(xx.size)], axis=1) @ R.T
@@ -555,9 +555,9 @@ def dense_stereo(
         valid = np.isfinite(disp) & (disp > 0) & np.isfinite(inten) & (inten < saturation)
     valid &= np.isfinite(mx) & np.isfinite(my)
     fx = pair.focal_px
-    W, H = pair.image_size
-    uu = (np.arange(u0, u1, dtype=np.float64) - (W - 1) / 2.0) / fx
-    vv = (np.arange(v0, v1, dtype=np.float64) - (H - 1) / 2.0) / fx
+    cx, cy = pair.principal_point
+    uu = (np.arange(u0, u1, dtype=np.float64) - cx) / fx
+    vv = (np.arange(v0, v1, dtype=np.float64) - cy) / fx
     with np.errstate(invalid="ignore", divide="ignore"):
         z = np.where(valid, fx * pair.baseline_m / disp.astype(np.float64), np.nan)
     p_rect = np.stack([uu[None, :] * z, vv[:, None] * z, z], axis=-1).reshape(-1, 3)

@@ -296,12 +296,10 @@ def patch_points(
     smooth = Q @ coef
     if not np.all(smooth > 0):
         return None
-    W, H = pair.image_size
+    cx, cy = pair.principal_point
     f = pair.focal_px
     z = f * pair.baseline_m / smooth
-    p_rect = np.stack(
-        [(rect[:, 0] - (W - 1) / 2.0) / f * z, (rect[:, 1] - (H - 1) / 2.0) / f * z, z], -1
-    )
+    p_rect = np.stack([(rect[:, 0] - cx) / f * z, (rect[:, 1] - cy) / f * z, z], -1)
     T = pair.T_frame_from_rect
     out: FloatArray = p_rect @ T[:3, :3].T + T[:3, 3]
     out[:-1][~keep[:-1]] = np.nan
