@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from rovertrack.calib.base import FloatArray
 from rovertrack.calib.rig import Rig
+from rovertrack.configvalues import add_number_resolver
 from rovertrack.errors import DatasetError
 from rovertrack.geometry import T_from_q_wxyz_t
 
@@ -42,10 +43,12 @@ __all__ = [
     "FORMAT_VERSION",
     "MANIFEST_NAME",
     "QUATERNION_TOL",
+    "RANGE_SOURCES",
     "STAGES",
     "VISIBILITIES",
     "Capture",
     "DesignationSpec",
+    "RangeSpec",
     "RowParser",
     "Sink",
     "key_path",
@@ -148,13 +151,66 @@ class Capture:
     model: str | None
 
 
+#: Range sources of a one-camera designation (``designation.range.source``).
+RANGE_SOURCES = ("depth", "mesh", "dem", "stated")
+
+
+@dataclass(frozen=True)
+class RangeSpec:
+    """Where a designation without a stereo partner takes its range from.
+
+    Attributes
+    ----------
+    source : {"depth", "mesh", "dem", "stated"}
+        The capture's range map, a terrain mesh (PLY/OBJ), a DEM (GeoTIFF) or a stated range.
+    sigma_m : float
+        Standard deviation of the range (``depth``, ``stated``) or of the surface along its
+        normal (``mesh``, ``dem``), metres.
+    range_m : float
+        The stated range along the designated ray (NaN for the other sources).
+    path : str or None
+        The mesh or DEM file (relative to the traverse folder in a manifest).
+    origin_enu_m : (3,) tuple of float
+        A DEM's map coordinates (easting, northing, height) of the world frame's origin.
+    """
+
+    source: str
+    sigma_m: float
+    range_m: float = math.nan
+    path: str | None = None
+    origin_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The manifest's ``designation.range`` mapping."""
+        out: dict[str, Any] = {"source": self.source, "sigma_m": self.sigma_m}
+        if self.source == "stated":
+            out["range_m"] = self.range_m
+        if self.path is not None:
+            out["path"] = self.path
+        if self.source == "dem" and any(self.origin_enu_m):
+            out["origin_enu_m"] = list(self.origin_enu_m)
+        return out
+
+    def describe(self) -> str:
+        """One line for messages: ``"stated range 12 m (sigma 0.5 m)"``."""
+        what = {
+            "depth": "the capture's range map",
+            "mesh": f"the terrain mesh {self.path}",
+            "dem": f"the DEM {self.path}",
+            "stated": f"a stated range of {self.range_m:g} m",
+        }.get(self.source, self.source)
+        return f"{what} (sigma {self.sigma_m:g} m)"
+
+
 @dataclass(frozen=True)
 class DesignationSpec:
-    """The designated target: a pixel ``(u, v)`` in one capture (frame, camera)."""
+    """The designated target: a pixel ``(u, v)`` in one capture (frame, camera); ``range``
+    says where its range comes from when the camera has no stereo partner."""
 
     frame: int
     camera: str
     pixel: FloatArray
+    range: RangeSpec | None = None
 
 
 # ------------------------------------------------------------------------------ YAML
@@ -187,6 +243,7 @@ _StrictSafeLoader.add_constructor(
     yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
     _construct_mapping,
 )
+add_number_resolver(_StrictSafeLoader)  # 6e-1 and 1e12 are numbers, as in YAML 1.2
 
 
 def load_yaml(text: str, source: str) -> Any:

@@ -56,7 +56,7 @@ from rovertrack.pointing.epipolar import (
 )
 from rovertrack.pointing.prediction import check_covariance
 
-__all__ = ["Designation3D", "designate", "designate_from_disparity"]
+__all__ = ["Designation3D", "designate", "designate_from_disparity", "to_world"]
 
 DesignationStatus = Literal["ok", "failed"]
 
@@ -91,6 +91,10 @@ class Designation3D:
         NaN when no pose was given.
     cov_world : (3, 3) ndarray of float64
         Includes the pose covariance when given; NaN when no pose was given.
+    method : str
+        Where the range came from: ``"stereo"`` (this module), or for one camera
+        (:mod:`rovertrack.pointing.range_sources`) ``"depth"`` (the capture's range map),
+        ``"mesh"``, ``"dem"`` or ``"stated"``.
     """
 
     status: DesignationStatus
@@ -104,6 +108,7 @@ class Designation3D:
     range_sigma_m: float
     point_world: FloatArray
     cov_world: FloatArray
+    method: str = "stereo"
 
     @property
     def ok(self) -> bool:
@@ -128,6 +133,7 @@ class Designation3D:
             "range_sigma_m": float(self.range_sigma_m),
             "point_world": lst(self.point_world),
             "cov_world": lst(self.cov_world),
+            "method": self.method,
         }
 
 
@@ -205,7 +211,9 @@ def _nan(*shape: int) -> FloatArray:
     return np.full(shape, np.nan)
 
 
-def _failure(reason: str, pixel: FloatArray, score: float = math.nan) -> Designation3D:
+def _failure(
+    reason: str, pixel: FloatArray, score: float = math.nan, method: str = "stereo"
+) -> Designation3D:
     return Designation3D(
         status="failed",
         reason=reason,
@@ -218,7 +226,46 @@ def _failure(reason: str, pixel: FloatArray, score: float = math.nan) -> Designa
         range_sigma_m=math.nan,
         point_world=_nan(3),
         cov_world=_nan(3, 3),
+        method=method,
     )
+
+
+def to_world(
+    point_rover: FloatArray,
+    cov_rover: FloatArray,
+    T_world_from_rover: FloatArray | None,
+    pose_cov: FloatArray | None,
+) -> tuple[FloatArray, FloatArray]:
+    """Step 6: a rover-frame point and covariance in the world frame (NaN without a pose).
+
+    ``X_w = T X_r``; ``cov_w = R cov_r R^T + J cov_pose J^T`` with ``J = R [I, -skew(X_r)]``
+    for the right perturbation ``T_true = T_est @ exp([rho, phi])``.
+
+    Parameters
+    ----------
+    point_rover : (3,) ndarray of float64, metres
+    cov_rover : (3, 3) ndarray of float64, m^2
+    T_world_from_rover : (4, 4) ndarray of float64, optional
+        Checked by the caller (:func:`rovertrack.geometry.check_T`).
+    pose_cov : (6, 6) ndarray of float64, optional
+        ``[rho (m), phi (rad)]``; only with a pose.
+
+    Returns
+    -------
+    point_world : (3,) ndarray of float64
+    cov_world : (3, 3) ndarray of float64
+    """
+    X, C, T = point_rover, cov_rover, T_world_from_rover
+    Xw, Cw = _nan(3), _nan(3, 3)
+    if T is not None:
+        R = T[:3, :3]
+        Xw = R @ X + T[:3, 3]
+        Cw = R @ C @ R.T
+        if pose_cov is not None:
+            Jp = R @ np.hstack([np.eye(3), -skew(X)])
+            Cw = Cw + Jp @ pose_cov @ Jp.T
+        Cw = 0.5 * (Cw + Cw.T)
+    return Xw, Cw
 
 
 def _finish(
@@ -242,15 +289,7 @@ def _finish(
         return _failure(f"triangulation_{tri.reason.item()}", pixel, score)
     X = np.asarray(tri.points, dtype=np.float64)
     C = np.asarray(tri.covariance, dtype=np.float64)
-    Xw, Cw = _nan(3), _nan(3, 3)
-    if T is not None:
-        R = T[:3, :3]
-        Xw = R @ X + T[:3, 3]
-        Cw = R @ C @ R.T
-        if S_pose is not None:
-            Jp = R @ np.hstack([np.eye(3), -skew(X)])
-            Cw = Cw + Jp @ S_pose @ Jp.T
-        Cw = 0.5 * (Cw + Cw.T)
+    Xw, Cw = to_world(X, C, T, S_pose)
     return Designation3D(
         status="ok",
         reason="",
