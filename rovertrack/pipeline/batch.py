@@ -1,11 +1,15 @@
 """Several traverses, each in its own output folder and process, and the summary table.
 
-:func:`run_batch` checks every input first (an unreadable traverse is bad input: a
-:class:`~rovertrack.errors.DatasetError` before any work), runs :func:`~rovertrack.pipeline.
-traverse_run.run_traverse` for each (``jobs > 1``: in parallel, spawned processes), and writes
-``OUT/summary.csv`` and ``OUT/summary.json`` (one row per traverse). A traverse whose run fails
-is recorded (status ``"failed"``, its error in the summary and in ``OUT/NAME/error.txt``, with
-the traceback when it is not a rovertrack error) and the others go on.
+:func:`run_batch` checks every input first (what ``rovertrack validate`` rejects without
+decoding a file, :func:`~rovertrack.pipeline.checks.check_traverse`, and an output folder that
+cannot be written are bad input: a :class:`~rovertrack.errors.RovertrackError` before any work),
+runs :func:`~rovertrack.pipeline.traverse_run.run_traverse` for each (``jobs > 1``: in parallel,
+spawned processes), and writes ``OUT/summary.csv`` and ``OUT/summary.json``: one row per
+traverse, merged with the rows of the traverses earlier runs left in ``OUT`` (a row of the same
+name is replaced). A traverse whose run fails is recorded (status ``"failed"``, its error in the
+summary and in ``OUT/NAME/error.txt``, with the traceback when it is not a rovertrack error; a
+previous complete run in ``OUT/NAME`` is kept, the failed one stays in ``OUT/.NAME.partial``)
+and the others go on.
 
 :func:`default_traverse` is the embedded default: the demo simulation, generated once into a
 cache folder and reused while its configuration is unchanged.
@@ -24,10 +28,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rovertrack.errors import DatasetError, RovertrackError
-from rovertrack.fileio import atomic_write_text
+from rovertrack.errors import DatasetError, OutputError, RovertrackError
+from rovertrack.fileio import atomic_write_text, ensure_dir
+from rovertrack.pipeline.checks import check_traverse
+from rovertrack.pipeline.outdir import partial_path
 from rovertrack.pipeline.progress import ProgressLine
-from rovertrack.pipeline.traverse_run import TraverseOutcome, run_traverse
+from rovertrack.pipeline.traverse_run import (
+    ERROR_NAME,
+    METRICS_NAME,
+    TraverseOutcome,
+    run_traverse,
+)
 from rovertrack.provenance import provenance
 from rovertrack.tracking.params import TrackerParams
 
@@ -48,7 +59,6 @@ SUMMARY_COLUMNS = (
     "median_err_px", "p95_err_px", "final_err_px", "handoff_err_px", "target_err_m",
     "runtime_s", "problems",
 )  # fmt: skip
-ERROR_NAME = "error.txt"
 
 
 @dataclass(frozen=True)
@@ -105,13 +115,11 @@ def traverse_names(traverses: Sequence[Path]) -> list[str]:
     return names
 
 
-def _check_input(path: Path) -> None:
-    from rovertrack.datasets import open_traverse
-
-    with open_traverse(path) as tr:
-        if tr.designation is None:
-            msg = f"{path}: traverse.yaml: designation: the traverse has none to track"
-            raise DatasetError(msg)
+def _check_output(folder: Path) -> None:
+    """``OUT/NAME`` must be a folder (or absent) before any work."""
+    if folder.exists() and not folder.is_dir():
+        msg = f"{folder}: a file of that name is in the way (expected the traverse's folder)"
+        raise OutputError(msg)
 
 
 @dataclass(frozen=True)
@@ -141,25 +149,40 @@ def _run_job(job: _Job) -> TraverseOutcome:
             resume=job.resume,
             progress=ProgressLine() if job.show_progress else None,
             command=job.command,
+            check_inputs=False,  # run_batch checked every traverse before any work
         )
     except (RovertrackError, OSError) as err:
         error = f"{type(err).__name__}: {err}"
     except Exception:  # a bug in one traverse must not stop the others
         error = traceback.format_exc()
     else:
-        err_path.unlink(missing_ok=True)
         return out
-    job.out_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(err_path, error if error.endswith("\n") else error + "\n")
-    return TraverseOutcome(job.name, str(job.traverse), str(job.out_dir), "failed", error)
+    kept = (job.out_dir / METRICS_NAME).is_file()
+    part = partial_path(job.out_dir)
+    where = (
+        f"; the failed run's files are in {part} (--resume continues it)" if part.is_dir() else ""
+    )
+    note = (
+        f"{job.out_dir} still holds the previous complete run, unchanged but for this file{where}"
+        if kept
+        else f"no complete run of this traverse in {job.out_dir}{where}"
+    )
+    text = f"{error.rstrip()}\n{note}\n"
+    try:
+        ensure_dir(job.out_dir)
+        atomic_write_text(err_path, text)
+    except OutputError as err:  # the summary still says what happened
+        text = f"{text}(and {err})\n"
+    return TraverseOutcome(job.name, str(job.traverse), str(job.out_dir), "failed", text)
 
 
 def _summary_row(o: TraverseOutcome) -> dict[str, Any]:
     m = o.metrics or {}
     row: dict[str, Any] = {c: m.get(c) for c in SUMMARY_COLUMNS}
     problems = list(m.get("problems") or [])
-    if o.error:
-        problems.insert(0, o.error.strip().splitlines()[-1])
+    if o.error:  # the exception's line (a traceback's last), then where the outputs are
+        lines = o.error.strip().splitlines()
+        problems[:0] = lines[-2:] if len(lines) > 1 else lines
     row.update(traverse=o.name, status=o.status, problems="; ".join(problems))
     return row
 
@@ -216,22 +239,28 @@ def run_batch(
     Raises
     ------
     DatasetError
-        Before any work, for an input that is not a readable traverse with a designation.
+        Before any work, for an input that is not a readable traverse with a designation, or
+        that ``rovertrack validate`` rejects without decoding a file (its message).
+    OutputError
+        Before any work, for an ``out_dir`` that cannot be written, an ``OUT/NAME`` that is a
+        file.
     """
     paths = [Path(t) for t in traverses]
     if not paths:
         msg = "traverses: expected at least one traverse folder, got none"
         raise DatasetError(msg)
     for p in paths:
-        _check_input(p)
+        check_traverse(p)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     params = TrackerParams() if params is None else params
     cmd = list(provenance(command)["command"])
     if names is not None and (len(names) != len(paths) or len(set(names)) != len(names)):
         msg = f"names: expected {len(paths)} distinct names, got {list(names)}"
         raise DatasetError(msg)
     names = traverse_names(paths) if names is None else list(names)
+    ensure_dir(out, probe=True)  # a read-only or misplaced OUT fails here, before any work
+    for n in names:
+        _check_output(out / n)
     parallel = jobs > 1 and len(paths) > 1
     show = not quiet and not parallel
     todo = [
@@ -256,24 +285,60 @@ def run_batch(
     for o in done:
         if resume and say is not None and o.work.note and o.work.note != "no earlier run":
             say(f"{o.name}: {o.work.note}")
-    return _write_summary(done, out, cmd)
+    return _write_summary(done, out, cmd, say)
 
 
-def _write_summary(outcomes: list[TraverseOutcome], out: Path, cmd: list[str]) -> BatchOutcome:
-    rows = [_summary_row(o) for o in outcomes]
+def _earlier_rows(json_path: Path, out: Path) -> tuple[list[dict[str, Any]], str]:
+    """The rows an earlier run's ``summary.json`` holds, of traverses whose folder is still in
+    ``out``; and a note when the file is there but cannot be read (its rows are lost)."""
+    try:
+        doc = json.loads(json_path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return [], ""
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        return [], f"{json_path}: unreadable ({err}); rewritten with this run's traverses only"
+    rows = doc.get("traverses") if isinstance(doc, dict) else None
+    if not isinstance(rows, list):
+        return [], f"{json_path}: no traverses list; rewritten with this run's traverses only"
+    return [
+        r
+        for r in rows
+        if isinstance(r, dict)
+        and isinstance(r.get("traverse"), str)
+        and (out / str(r.get("folder") or r["traverse"])).is_dir()
+    ], ""
+
+
+def _write_summary(
+    outcomes: list[TraverseOutcome],
+    out: Path,
+    cmd: list[str],
+    say: Callable[[str], None] | None = None,
+) -> BatchOutcome:
+    """Write ``summary.csv`` / ``summary.json``: the earlier rows of ``out``, each replaced by
+    this run's row of the same name, then this run's new names."""
+    csv_path, json_path = out / "summary.csv", out / "summary.json"
+    fresh = {
+        o.name: {
+            **_summary_row(o),
+            "folder": Path(o.out_dir).name,
+            "path": o.traverse,
+            "error": o.error,
+            "note": o.work.note,
+        }
+        for o in outcomes
+    }
+    earlier, note = _earlier_rows(json_path, out)
+    if note and say is not None:
+        say(note)
+    merged = [fresh.pop(r["traverse"], r) for r in earlier]
+    merged += list(fresh.values())
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(SUMMARY_COLUMNS)
-    for r in rows:
-        writer.writerow([_cell(r[c]) for c in SUMMARY_COLUMNS])
-    csv_path, json_path = out / "summary.csv", out / "summary.json"
+    for r in merged:
+        writer.writerow([_cell(r.get(c)) for c in SUMMARY_COLUMNS])
     atomic_write_text(csv_path, buf.getvalue())
-    doc = {
-        "traverses": [
-            {**r, "folder": Path(o.out_dir).name, "path": o.traverse, "error": o.error}
-            for r, o in zip(rows, outcomes, strict=True)
-        ],
-        "provenance": provenance(cmd),
-    }
+    doc = {"traverses": merged, "provenance": provenance(cmd)}
     atomic_write_text(json_path, json.dumps(doc, indent=2) + "\n")
     return BatchOutcome(outcomes, csv_path, json_path)

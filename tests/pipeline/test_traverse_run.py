@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from rovertrack.pipeline.frames import FRAME_COLUMNS, read_frames, timing_columns
+from rovertrack.pipeline.outdir import partial_path
 from rovertrack.pipeline.traverse_run import run_traverse
 from tests.pipeline.conftest import copy_traverse
 
@@ -88,15 +89,17 @@ def test_resume_after_an_interruption_in_tracking(
 
     with pytest.raises(InterruptionError):
         run_traverse(small_traverse, out, progress=crash)
-    assert len(read_frames(out)) == 3  # streamed: the images done so far, complete rows
-    assert not (out / "metrics.json").exists()
-    kept = {p.name: p.stat().st_mtime_ns for p in (out / "overlays").glob("*.png")}
+    # Streamed into OUT/.NAME.partial: the images done so far, complete rows; no OUT/NAME yet.
+    part = partial_path(out)
+    assert len(read_frames(part)) == 3 and not out.exists()
+    assert not (part / "metrics.json").exists()
+    kept = {p.name: p.stat().st_mtime_ns for p in (part / "overlays").glob("*.png")}
     assert len(kept) == 3
     res = run_traverse(small_traverse, out, resume=True)
     # Tracking restarts from the first image (cheap, deterministic); finished overlays stay.
     assert res.work.tracked_images == 8
     assert res.work.overlays_kept == 3 and res.work.overlays_drawn == 5
-    assert res.work.metrics_written
+    assert res.work.metrics_written and not part.exists()
     assert {n: (out / "overlays" / n).stat().st_mtime_ns for n in kept} == kept
     assert _stable_rows(out) == _stable_rows(reference)
     assert _stable_metrics(out) == _stable_metrics(reference)
@@ -141,6 +144,7 @@ def test_a_killed_run_leaves_only_complete_files(
     reference: Path, small_traverse: Path, tmp_path: Path
 ) -> None:
     out = tmp_path / "small"
+    part = partial_path(out)  # where the run streams until it is complete
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
     proc = subprocess.Popen(
         [sys.executable, "-c", textwrap.dedent(_KILLED_RUN), str(small_traverse), str(out)],
@@ -149,7 +153,7 @@ def test_a_killed_run_leaves_only_complete_files(
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and proc.poll() is None:
-            if len(list((out / "overlays").glob("*.png"))) >= 3:
+            if len(list((part / "overlays").glob("*.png"))) >= 3:
                 break
             time.sleep(0.05)
         assert proc.poll() is None, "the run ended before it could be killed"
@@ -157,16 +161,16 @@ def test_a_killed_run_leaves_only_complete_files(
     finally:
         proc.wait(timeout=30)
     # Every file that looks complete is: frames.csv parses to whole rows, PNGs decode.
-    rows = read_frames(out)
-    assert 3 <= len(rows) < 8
+    rows = read_frames(part)
+    assert 3 <= len(rows) < 8 and not out.exists()
     assert all(len(r) == len(FRAME_COLUMNS) for r in rows)
-    for p in (out / "overlays").glob("*.png"):
+    for p in (part / "overlays").glob("*.png"):
         assert cv2.imread(str(p)) is not None, p
-    json.loads((out / "state.json").read_text())
-    assert not (out / "metrics.json").exists()
+    json.loads((part / "state.json").read_text())
+    assert not (part / "metrics.json").exists()
     res = run_traverse(small_traverse, out, resume=True)
     assert res.work.overlays_kept >= 3
-    assert not list(out.rglob(".*.tmp"))
+    assert not list(out.rglob(".*.tmp")) and not part.exists()
     assert _stable_rows(out) == _stable_rows(reference)
     assert _stable_metrics(out) == _stable_metrics(reference)
     assert _pngs(out) == _pngs(reference)
