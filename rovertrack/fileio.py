@@ -18,7 +18,7 @@ import math
 import os
 import stat
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from rovertrack.errors import DatasetError, OutputError, RovertrackError, ShapeError
 
 __all__ = [
+    "atomic_output",
     "atomic_write_bytes",
     "atomic_write_text",
     "ensure_dir",
@@ -64,10 +65,11 @@ def _output_reason(target: Path, err: OSError) -> str:
     if isinstance(err, FileNotFoundError | NotADirectoryError):
         for folder in (parent, *parent.parents):
             if folder.is_dir():
+                if folder != parent:
+                    return f"no such folder {parent}"
                 break
             if folder.exists() or folder.is_symlink():
                 return f"{folder} is not a folder"
-        return f"no such folder {parent}"
     if isinstance(err, IsADirectoryError) or target.is_dir():
         return "a folder of that name is in the way"
     return reason(err)
@@ -104,32 +106,33 @@ def ensure_dir(path: str | os.PathLike[str], *, probe: bool = False) -> Path:
     return p
 
 
-def atomic_write_bytes(
-    path: str | os.PathLike[str], data: bytes, *, make_parents: bool = False
-) -> None:
-    """Write ``data`` to ``path`` atomically (temporary file in the same folder, then rename).
+@contextlib.contextmanager
+def atomic_output(
+    path: str | os.PathLike[str], *, suffix: str = ".tmp", make_parents: bool = False
+) -> Iterator[Path]:
+    """A temporary file beside ``path`` to write (by name: an encoder such as ffmpeg), which
+    becomes ``path`` when the block ends without an error and is removed otherwise.
 
     The file gets the mode an ordinary ``open`` would give it (the old file's mode when it is
     replaced, else ``0o666`` less the umask), not ``mkstemp``'s private ``0o600``. The
-    temporary file is removed whatever stops the write (an error, Ctrl-C, SIGTERM through the
+    temporary file is removed whatever stops the block (an error, Ctrl-C, SIGTERM through the
     command line's handler). ``make_parents`` creates missing folders first.
 
     Raises
     ------
     OutputError
-        ``"<path>: cannot write the file (<reason>)"``: a missing or read-only folder, a full
-        disk, a folder in the way; the old file, if any, is left as it was.
+        ``"<path>: cannot write the file (<reason>)"`` for an :class:`OSError` in the block or
+        in the rename: a missing or read-only folder, a full disk, a folder in the way; the
+        old file, if any, is left as it was.
     """
     target = Path(path)
     if make_parents:
         ensure_dir(target.parent)
     tmp: str | None = None
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix, dir=target.parent)
+        os.close(fd)
+        yield Path(tmp)
         if target.exists():
             mode = target.stat().st_mode & 0o7777
         else:
@@ -140,12 +143,30 @@ def atomic_write_bytes(
         os.replace(tmp, target)
         tmp = None
     except OSError as err:
-        msg = f"{target}: cannot write the file ({_output_reason(target, err)})"
+        why = _output_reason(target, err).strip().splitlines()[0]
+        msg = f"{target}: cannot write the file ({why})"
         raise OutputError(msg) from err
     finally:  # also on KeyboardInterrupt / SystemExit
         if tmp is not None:
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
+
+
+def atomic_write_bytes(
+    path: str | os.PathLike[str], data: bytes, *, make_parents: bool = False
+) -> None:
+    """Write ``data`` to ``path`` atomically (temporary file in the same folder, synced, then
+    renamed: :func:`atomic_output`).
+
+    Raises
+    ------
+    OutputError
+        ``"<path>: cannot write the file (<reason>)"``; the old file, if any, is kept.
+    """
+    with atomic_output(path, make_parents=make_parents) as tmp, tmp.open("wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
 
 
 def atomic_write_text(

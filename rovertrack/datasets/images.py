@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rovertrack.errors import DatasetError, RovertrackError, ShapeError
-from rovertrack.fileio import atomic_write_bytes
+from rovertrack.fileio import atomic_write_bytes, open_input, read_bytes, reason
 
 __all__ = [
     "IMAGE_EXTENSIONS",
@@ -48,6 +48,7 @@ __all__ = [
     "check_picture_path",
     "read_depth",
     "read_image",
+    "read_picture",
     "write_depth",
     "write_image",
     "write_picture",
@@ -104,11 +105,7 @@ def _to_grey(img: NDArray[Any], path: Path) -> NDArray[Any]:
 
 
 def _read_opencv(path: Path, *, grey: bool = True) -> NDArray[Any]:
-    try:
-        data = np.fromfile(path, dtype=np.uint8)
-    except OSError as err:
-        msg = f"{path}: cannot read the file ({err.strerror or err})"
-        raise DatasetError(msg) from err
+    data = np.frombuffer(read_bytes(path), dtype=np.uint8)  # a FIFO is refused, not waited on
     if data.size == 0:
         msg = f"{path}: empty file, expected a {path.suffix.lstrip('.').upper()} image"
         raise DatasetError(msg)
@@ -135,6 +132,11 @@ def _read_raw(path: Path) -> NDArray[Any]:
         rawpy = importlib.import_module("rawpy")
     except ImportError as err:
         msg = f"{path}: reading camera RAW files needs rawpy (pip install 'rovertrack[raw]')"
+        raise DatasetError(msg) from err
+    try:
+        open_input(path).close()  # LibRaw would wait on a FIFO: refuse what is not a file
+    except OSError as err:
+        msg = f"{path}: cannot read the file ({reason(err)})"
         raise DatasetError(msg) from err
     try:
         with rawpy.imread(os.fspath(path)) as raw:
@@ -256,7 +258,9 @@ def write_image(
     ShapeError
         For an image that is not 2-D ``uint8`` / ``uint16``.
     DatasetError
-        For an unknown format or extension, or a file that cannot be written.
+        For an unknown format or extension.
+    OutputError
+        For a file that cannot be written (naming it and the reason).
     """
     p = Path(path)
     fmt = format if format is not None else _BY_EXTENSION.get(p.suffix.lower())
@@ -268,11 +272,7 @@ def write_image(
         msg = f"image: expected a non-empty 2-D uint8 or uint16 array, got {arr.dtype} {arr.shape}"
         raise ShapeError(msg)
     data = _encode(p, np.ascontiguousarray(arr), str(fmt))
-    try:
-        atomic_write_bytes(p, data)
-    except OSError as err:
-        msg = f"{p}: cannot write the file ({err.strerror or err})"
-        raise DatasetError(msg) from err
+    atomic_write_bytes(p, data)  # OutputError: "<p>: cannot write the file (<reason>)"
     return p
 
 
@@ -308,7 +308,9 @@ def write_picture(
     Raises
     ------
     DatasetError
-        For another extension, an image OpenCV cannot encode, or a file that cannot be written.
+        For another extension or an image OpenCV cannot encode.
+    OutputError
+        For a file that cannot be written (naming it and the reason).
     """
     p = check_picture_path(path)
     params = [] if p.suffix.lower() == ".png" else [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)]
@@ -321,12 +323,29 @@ def write_picture(
     if not ok:  # pragma: no cover - OpenCV raises rather than returning False
         msg = f"{p}: cannot encode the picture"
         raise DatasetError(msg)
-    try:
-        atomic_write_bytes(p, bytes(buf.tobytes()))
-    except OSError as err:
-        msg = f"{p}: cannot write the file ({err.strerror or err})"
-        raise DatasetError(msg) from err
+    atomic_write_bytes(p, bytes(buf.tobytes()))  # OutputError names the file and why
     return p
+
+
+def read_picture(path: str | os.PathLike[str]) -> NDArray[np.uint8] | None:
+    """A picture made for people (an overlay) as a BGR ``uint8`` (H, W, 3) array, or None when
+    it is missing, not a regular file or cannot be decoded (readers of a run's outputs draw a
+    placeholder instead)."""
+    p = Path(path)
+    try:
+        img = _read_opencv(p, grey=False)
+    except DatasetError:
+        return None
+    if img.dtype != np.uint8:
+        return None
+    if img.ndim == 2:
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    elif img.ndim == 3 and img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+    if img.ndim != 3 or img.shape[2] != 3:
+        return None
+    out: NDArray[np.uint8] = np.ascontiguousarray(img)
+    return out
 
 
 def write_depth(path: str | os.PathLike[str], range_m: NDArray[Any]) -> Path:
@@ -348,11 +367,7 @@ def write_depth(path: str | os.PathLike[str], range_m: NDArray[Any]) -> Path:
         msg = f"depth_m: expected a non-empty 2-D float array, got {arr.dtype} {arr.shape}"
         raise ShapeError(msg)
     data = _encode(p, np.ascontiguousarray(arr, dtype=np.float32), "tiff")
-    try:
-        atomic_write_bytes(p, data)
-    except OSError as err:
-        msg = f"{p}: cannot write the file ({err.strerror or err})"
-        raise DatasetError(msg) from err
+    atomic_write_bytes(p, data)  # OutputError: "<p>: cannot write the file (<reason>)"
     return p
 
 

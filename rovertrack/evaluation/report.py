@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from rovertrack.errors import DatasetError
-from rovertrack.fileio import atomic_write_text
+from rovertrack.fileio import atomic_write_text, read_text
 from rovertrack.pipeline.frames import FRAMES_NAME, read_frames
 
 __all__ = ["REPORT_NAME", "run_folders", "write_report"]
@@ -65,9 +65,9 @@ def run_folders(run_dir: str | os.PathLike[str]) -> list[tuple[str, Path]]:
     summary = root / "summary.json"
     if summary.is_file():
         try:
-            doc = json.loads(summary.read_text(encoding="utf-8"))
+            doc = json.loads(read_text(summary)[1])
             return [(str(t["traverse"]), root / str(t["folder"])) for t in doc["traverses"]]
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as err:
+        except (DatasetError, json.JSONDecodeError, KeyError, TypeError) as err:
             msg = f"{summary}: expected the summary rovertrack run writes: {err}"
             raise DatasetError(msg) from err
     if (root / FRAMES_NAME).is_file():
@@ -224,12 +224,12 @@ _METRIC_KEYS = (
 
 
 def _thumbs(name: str, folder: Path, rows: list[dict[str, Any]]) -> str:
-    import cv2
+    from rovertrack.datasets.images import read_picture
 
     cells = []
     for i, r in enumerate(rows):
         label = html.escape(f"{r['frame']} {r['camera']} {r['status']}")
-        img = cv2.imread(str(folder / str(r["overlay"])), cv2.IMREAD_COLOR)
+        img = read_picture(folder / str(r["overlay"]))
         if img is None:
             cells.append(f'<a class="bad">{label}<br>(no overlay)</a>')
             continue
@@ -250,7 +250,7 @@ def _section(name: str, folder: Path) -> tuple[str, dict[str, Any] | None]:
         return f'{title}<p class="bad">this traverse failed:</p><pre>{text}</pre>', None
     try:
         rows = read_frames(folder)
-        metrics = json.loads((folder / "metrics.json").read_text(encoding="utf-8"))
+        metrics = json.loads(read_text(folder / "metrics.json")[1])
     except (DatasetError, OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         return f'{title}<p class="bad">no results: {html.escape(str(e))}</p>', None
     parts = [title]

@@ -11,9 +11,7 @@ are multiples of 16. The file is written under a temporary name and renamed when
 
 from __future__ import annotations
 
-import contextlib
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +23,7 @@ from numpy.typing import NDArray
 from rovertrack.errors import DatasetError
 from rovertrack.evaluation.overlays import STATUS_COLOURS
 from rovertrack.evaluation.report import run_folders
+from rovertrack.fileio import atomic_output
 from rovertrack.pipeline.frames import read_frames
 
 __all__ = ["VideoSummary", "compose_frame", "write_video"]
@@ -102,9 +101,9 @@ def compose_frame(
 
 
 def _overlay(folder: Path, row: dict[str, Any], pane_px: int) -> NDArray[np.uint8]:
-    import cv2
+    from rovertrack.datasets.images import read_picture
 
-    img = cv2.imread(str(folder / str(row["overlay"])), cv2.IMREAD_COLOR)
+    img = read_picture(folder / str(row["overlay"]))
     if img is not None:
         return np.asarray(img, dtype=np.uint8)
     blank = np.zeros((pane_px, pane_px, 3), dtype=np.uint8)
@@ -160,38 +159,30 @@ def write_video(
         msg = f"{run_dir}: no frames.csv rows to make a video of"
         raise DatasetError(msg)
     target = Path(out)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=".mp4", dir=target.parent)
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
     size = (2 * pane_px, _HEADER_PX + pane_px)
-    writer = imageio_ffmpeg.write_frames(
-        tmp,
-        size,
-        pix_fmt_in="rgb24",
-        pix_fmt_out="yuv420p",
-        fps=fps,
-        codec="libx264",
-        macro_block_size=16,
-        ffmpeg_log_level="error",
-        output_params=["-movflags", "+faststart"],
-    )
-    try:
-        writer.send(None)
-        for name, folder, rows in plan:
-            last: dict[bool, NDArray[np.uint8] | None] = {True: None, False: None}
-            for row in rows:
-                is_mast = str(row["camera"]).startswith("mast")
-                last[is_mast] = _overlay(folder, row, pane_px)
-                bgr = compose_frame(row, name, last[True], last[False], pane_px=pane_px)
-                writer.send(np.ascontiguousarray(bgr[:, :, ::-1]).tobytes())
-        writer.close()
-        os.replace(tmp, target)
-    except BaseException:
-        writer.close()
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    # ffmpeg writes a temporary file beside the target, renamed when complete; an OS error
+    # (a read-only folder, a full disk) is an OutputError naming the target.
+    with atomic_output(target, suffix=".mp4", make_parents=True) as tmp:
+        writer = imageio_ffmpeg.write_frames(
+            str(tmp),
+            size,
+            pix_fmt_in="rgb24",
+            pix_fmt_out="yuv420p",
+            fps=fps,
+            codec="libx264",
+            macro_block_size=16,
+            ffmpeg_log_level="error",
+            output_params=["-movflags", "+faststart"],
+        )
+        try:
+            writer.send(None)
+            for name, folder, rows in plan:
+                last: dict[bool, NDArray[np.uint8] | None] = {True: None, False: None}
+                for row in rows:
+                    is_mast = str(row["camera"]).startswith("mast")
+                    last[is_mast] = _overlay(folder, row, pane_px)
+                    bgr = compose_frame(row, name, last[True], last[False], pane_px=pane_px)
+                    writer.send(np.ascontiguousarray(bgr[:, :, ::-1]).tobytes())
+        finally:
+            writer.close()
     return VideoSummary(target, total, size[0], size[1], total / fps)
