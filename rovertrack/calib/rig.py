@@ -3,10 +3,10 @@
 A :class:`Rig` is what the traverse manifest calls the rover description: a
 :class:`~rovertrack.geometry.FrameGraph` rooted at the rover body frame (``rover``: x forward,
 y right, z down, origin on the ground under the body), a pan joint and a tilt joint that carry the
-mast cameras, fixed body (hazard) cameras, an optional arm base frame, and one camera model per
-camera. Each model is expressed in its own camera frame, whose name is the camera's name and which
-is a frame of the graph; :meth:`Rig.camera_in` re-expresses it in any frame for given joint
-angles.
+mast cameras (optional: a rover without a pointable mast has only fixed cameras), fixed body
+(hazard) cameras, an optional arm base frame, and one camera model per camera. Each model is
+expressed in its own camera frame, whose name is the camera's name and which is a frame of the
+graph; :meth:`Rig.camera_in` re-expresses it in any frame for given joint angles.
 """
 
 from __future__ import annotations
@@ -38,11 +38,14 @@ class Rig:
     base_frame : str
         The rover body frame.
     pan_joint, tilt_joint : str
-        Names of the mast's joints; tilt rides on pan.
+        Names of the mast's joints; tilt rides on pan (unused when ``mast`` is False).
     stereo_pairs : mapping of str to (str, str)
         Pair name -> (left camera, right camera), e.g. ``{"mast": ("mast_left", "mast_right")}``.
     arm_base : str or None
         Frame of the arm's base, when the rover has one.
+    mast : bool
+        Whether the rover has a pointable (pan/tilt) mast; without one every camera is fixed
+        to the body and :attr:`mast_cameras` is empty.
     """
 
     graph: FrameGraph
@@ -52,12 +55,19 @@ class Rig:
     tilt_joint: str = "tilt"
     stereo_pairs: Mapping[str, tuple[str, str]] = field(default_factory=dict)
     arm_base: str | None = None
+    mast: bool = True
 
     def __post_init__(self) -> None:
         g = self.graph
         if self.base_frame not in g:
             msg = f"rig: base_frame {self.base_frame!r} is not a frame; frames: {list(g.frames)}"
             raise FrameGraphError(msg)
+        if self.mast:
+            self._check_mast()
+        self._check_cameras()
+
+    def _check_mast(self) -> None:
+        g = self.graph
         for role, joint in (("pan_joint", self.pan_joint), ("tilt_joint", self.tilt_joint)):
             if joint not in g.joint_names:
                 msg = f"rig: mast.{role} {joint!r} is not a joint; joints: {list(g.joint_names)}"
@@ -70,6 +80,9 @@ class Rig:
                 f"{self.base_frame!r} and tilt's child {tilt.child!r})"
             )
             raise FrameGraphError(msg)
+
+    def _check_cameras(self) -> None:
+        g = self.graph
         for name, model in self.cameras.items():
             if not isinstance(model, CameraModel):
                 msg = f"rig: cameras.{name}: expected a CameraModel, got {type(model).__name__}"
@@ -95,7 +108,10 @@ class Rig:
     # ------------------------------------------------------------------ queries
     @property
     def mast_cameras(self) -> tuple[str, ...]:
-        """Cameras carried by both mast joints, in the order of :attr:`cameras`."""
+        """Cameras carried by both mast joints, in the order of :attr:`cameras` (none without
+        a mast)."""
+        if not self.mast:
+            return ()
         need = {self.pan_joint, self.tilt_joint}
         return tuple(
             n for n in self.cameras if need <= set(self.graph.joints_on_path(self.base_frame, n))
@@ -113,6 +129,9 @@ class Rig:
         """
         if name not in self.cameras:
             msg = f"rig: no camera {name!r}; cameras: {sorted(self.cameras)}"
+            raise CalibrationError(msg)
+        if mast and not self.mast:
+            msg = f"rig: camera {name!r} is not on a mast: this rover has no pointable mast"
             raise CalibrationError(msg)
         if mast and name not in self.mast_cameras:
             msg = (
@@ -146,6 +165,7 @@ class Rig:
             self.tilt_joint,
             self.stereo_pairs,
             self.arm_base,
+            self.mast,
         )
 
     # ------------------------------------------------------------------ serialisation
@@ -155,7 +175,7 @@ class Rig:
         if missing:
             msg = f"rig.to_dict: no model path for cameras {missing}"
             raise CalibrationError(msg)
-        return {
+        out: dict[str, Any] = {
             "base_frame": self.base_frame,
             "frames": self.graph.to_dict()["frames"],
             "mast": {"pan_joint": self.pan_joint, "tilt_joint": self.tilt_joint},
@@ -163,6 +183,9 @@ class Rig:
             "stereo_pairs": {k: list(v) for k, v in self.stereo_pairs.items()},
             "arm_base": self.arm_base,
         }
+        if not self.mast:
+            out["mast"] = None
+        return out
 
     @classmethod
     def from_dict(
@@ -177,7 +200,9 @@ class Rig:
         Parameters
         ----------
         d : mapping
-            The ``rover`` section of a manifest.
+            The ``rover`` section of a manifest. ``mast: null`` (or no ``mast`` key in a
+            graph without the default ``pan`` and ``tilt`` joints) is a rover without a
+            pointable mast.
         load_model : callable (camera name, model path) -> CameraModel
             Reads a camera's model file (the dataset reader resolves the path).
         where : str
@@ -195,6 +220,9 @@ class Rig:
                 msg = f"{where}.{key}: missing"
                 raise CalibrationError(msg)
         graph = FrameGraph.from_dict({"frames": d["frames"]}, where=where)
+        has_mast = d.get("mast") is not None or (
+            "mast" not in d and {"pan", "tilt"} <= set(graph.joint_names)
+        )
         mast = d.get("mast") or {}
         if not isinstance(mast, Mapping) or set(mast) - _MAST_KEYS:
             msg = f"{where}.mast: expected a mapping with keys {sorted(_MAST_KEYS)}, got {mast!r}"
@@ -229,6 +257,7 @@ class Rig:
                 str(mast.get("tilt_joint", "tilt")),
                 pairs,
                 None if arm is None else str(arm),
+                has_mast,
             )
         except (CalibrationError, FrameGraphError) as err:
             msg = str(err).replace("rig:", f"{where}:", 1)

@@ -191,3 +191,46 @@ def test_with_cameras_replaces_models_only(rig: Rig) -> None:
     assert new.cameras["mast_left"] is other
     assert new.cameras["mast_right"] is rig.cameras["mast_right"]
     assert new.graph is rig.graph and new.stereo_pairs == rig.stereo_pairs
+
+
+# ---------------------------------------------------------------------- no mast
+def mastless(manifest: dict[str, Any]) -> dict[str, Any]:
+    """The manifest's rover without its mast: the pan/tilt head and its cameras dropped."""
+    d = copy.deepcopy(manifest)
+    gone = {"pan", "tilt", *MAST_CAMERAS}
+    d["frames"] = {k: v for k, v in d["frames"].items() if k not in gone}
+    d["cameras"] = {k: v for k, v in d["cameras"].items() if k not in gone}
+    d["stereo_pairs"] = {k: v for k, v in d["stereo_pairs"].items() if not set(v) & gone}
+    d["mast"] = None
+    return d
+
+
+def test_a_rover_without_a_mast(rig: Rig, manifest: dict[str, Any]) -> None:
+    d = mastless(manifest)
+    back = Rig.from_dict(d, load_model=FakeLoader(rig))
+    assert not back.mast and back.mast_cameras == ()
+    assert back.body_cameras == (*HAZ_CAMERAS, *REAR_HAZ_CAMERAS)
+    assert "mast" not in back.stereo_pairs and back.stereo_pairs
+    with pytest.raises(CalibrationError, match="this rover has no pointable mast"):
+        back.check_camera("hazcam_front_left", mast=True)
+    p = {k: v for k, v in paths(rig).items() if k in back.cameras}
+    assert back.to_dict(p) == d  # mast: null round-trips
+    assert not back.with_cameras({}).mast
+    # No mast key and no pan/tilt joints: no mast either; a mast key naming them: an error.
+    del d["mast"]
+    assert not Rig.from_dict(d, load_model=FakeLoader(rig)).mast
+    d["mast"] = {"pan_joint": "pan", "tilt_joint": "tilt"}
+    with pytest.raises(FrameGraphError, match=r"rover: mast\.pan_joint 'pan' is not a joint"):
+        Rig.from_dict(d, load_model=FakeLoader(rig))
+
+
+def test_the_manifest_schema_accepts_a_null_mast(rig: Rig, manifest: dict[str, Any]) -> None:
+    from rovertrack.datasets.schema import schema_errors
+
+    doc = {"format": "rovertrack-traverse", "version": 1, "name": "x", "captures": "c.csv"}
+    for cam in manifest["cameras"].values():
+        cam["bits"] = 12  # the manifest's camera entries also give a bit depth
+    assert list(schema_errors({**doc, "rover": mastless(manifest)})) == []
+    assert [k for k, _ in schema_errors({**doc, "rover": {**manifest, "mast": 3}})] == [
+        "rover.mast"
+    ]
