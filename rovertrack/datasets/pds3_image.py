@@ -43,6 +43,7 @@ from rovertrack.calib.formats.pds3 import (
     parse_vicar_label,
 )
 from rovertrack.errors import CalibrationError, DatasetError
+from rovertrack.fileio import open_input, reason
 
 __all__ = ["ImageLayout", "image_layout", "read_label", "read_pds3_image"]
 
@@ -153,7 +154,7 @@ def read_label(path: str | os.PathLike[str]) -> tuple[Label, Path]:
     """
     p = Path(path)
     try:
-        with p.open("rb") as f:
+        with open_input(p) as f:  # a FIFO or a device is refused, not waited on
             head = f.read(_CHUNK)
             try:
                 if _VICAR_START.match(head):
@@ -443,7 +444,42 @@ def image_layout(label: Label, label_path: str | os.PathLike[str]) -> ImageLayou
         If a key is missing or invalid, naming the file and the key.
     """
     p = Path(label_path)
-    return _vicar_layout(label, p) if label.syntax == "vicar" else _pds3_layout(label, p)
+    if label.syntax == "vicar":
+        layout, keys = _vicar_layout(label, p), ("NL", "NS", "NB")
+    else:
+        layout, keys = _pds3_layout(label, p), ("LINES", "LINE_SAMPLES", "BANDS")
+    _check_fits(layout, label, keys)
+    return layout
+
+
+def _check_fits(layout: ImageLayout, label: Label, keys: tuple[str, str, str]) -> None:
+    """Refuse a layout that claims more bytes than its data file holds, naming the key.
+
+    A label is checked against the file before anything is allocated: ``LINES = 99999999999``
+    is refused here, not after an attempt to read 400 GB.
+    """
+    try:
+        size = layout.data_path.stat().st_size
+    except OSError as err:
+        msg = f"{layout.data_path}: cannot read the file ({reason(err)})"
+        raise DatasetError(msg) from err
+    if layout.offset + layout.nbytes <= size:
+        return
+    image = label.find("IMAGE", kind="OBJECT") if label.syntax != "vicar" else None
+    section = label if image is None else image
+    holds = f"{layout.data_path.name} holds {size} bytes"
+    for key, claim in zip(keys, (layout.lines, layout.samples, layout.bands), strict=True):
+        if claim > size:  # one key alone claims more than the file: name it
+            e = section.entry(key)
+            where = f"{key} ({e.where})" if e is not None else key
+            msg = f"{layout.source}: {where}: {claim} is more than the file can hold ({holds})"
+            raise DatasetError(msg)
+    msg = (
+        f"{layout.source}: the image pointer: the image needs bytes {layout.offset} to "
+        f"{layout.offset + layout.nbytes} of {layout.data_path.name}, which has {size} "
+        f"(pointer past the end, or wrong {' / '.join(keys)} / sample size?)"
+    )
+    raise DatasetError(msg)
 
 
 def read_pds3_image(path: str | os.PathLike[str]) -> NDArray[Any]:

@@ -515,13 +515,21 @@ def _numbers(value: Any, count: int, *, source: str, where: str, what: str) -> l
     return out
 
 
-def _positive_int(section: Label, key: str, *, source: str) -> int:
+# No camera has an image side of a million pixels (HiRISE's longest strips are ~120 000 lines);
+# a label claiming more (LINES = 99999999999) is refused rather than believed.
+MAX_IMAGE_SIDE_PX = 2**20
+
+
+def _positive_int(section: Label, key: str, *, source: str, maximum: int | None = None) -> int:
     e = section.entry(key)
     if e is None:
         msg = f"{source}: {section.name or 'label'} ({section.where}): missing key {key}"
         raise CalibrationError(msg)
     if not isinstance(e.value, int) or isinstance(e.value, bool) or e.value <= 0:
         msg = f"{source}: {key} ({e.where}): expected a positive integer, got {e.value!r}"
+        raise CalibrationError(msg)
+    if maximum is not None and e.value > maximum:
+        msg = f"{source}: {key} ({e.where}): expected at most {maximum} pixels, got {e.value}"
         raise CalibrationError(msg)
     return e.value
 
@@ -541,12 +549,12 @@ def _image_size(label: Label, *, source: str) -> tuple[tuple[int, int], str]:
     """``((width, height), where)``: the size and where the label gives it."""
     image = label.find("IMAGE", kind="OBJECT")
     if image is not None:
-        w = _positive_int(image, "LINE_SAMPLES", source=source)
-        h = _positive_int(image, "LINES", source=source)
+        w = _positive_int(image, "LINE_SAMPLES", source=source, maximum=MAX_IMAGE_SIDE_PX)
+        h = _positive_int(image, "LINES", source=source, maximum=MAX_IMAGE_SIDE_PX)
         return (w, h), f"IMAGE object ({image.where})"
     if label.syntax == "vicar" or "NL" in label:
-        w = _positive_int(label, "NS", source=source)
-        h = _positive_int(label, "NL", source=source)
+        w = _positive_int(label, "NS", source=source, maximum=MAX_IMAGE_SIDE_PX)
+        h = _positive_int(label, "NL", source=source, maximum=MAX_IMAGE_SIDE_PX)
         return (w, h), f"NS, NL ({label.entries['NS'].where})"
     msg = (
         f"{source}: no image size in the label (an IMAGE object with LINES and "
