@@ -36,3 +36,55 @@ def validate(ctx: click.Context, traverse: Path, as_json: bool) -> None:
         if not as_json:
             click.echo(f"{traverse}: {len(report.problems)} problem(s)", err=True)
         ctx.exit(1)
+
+
+@click.command()
+@click.argument("traverse", type=click.Path(file_okay=False, path_type=Path))
+@click.option(
+    "--rover",
+    "rover_file",
+    required=True,
+    type=click.Path(exists=True, path_type=Path),
+    help="Rover description: a YAML file with a rover section, a traverse manifest or folder.",
+)
+@click.option("--name", default=None, help="The traverse's name (default: TRAVERSE's folder name).")
+@click.option(
+    "--bits",
+    type=click.IntRange(1, 16),
+    default=None,
+    help="Bit depth of every camera's images (default: the rover file's, else 12).",
+)
+@click.option("--overwrite", is_flag=True, help="Replace an existing traverse in TRAVERSE.")
+def init(
+    traverse: Path, rover_file: Path, name: str | None, bits: int | None, overwrite: bool
+) -> None:
+    """Write a traverse template to fill in: traverse.yaml, captures.csv's header, folders.
+
+    The manifest holds the rover description of ROVER (frames, mast joints, stereo pairs, each
+    camera's model copied to cameras/); captures.csv has the full header and no rows; images/
+    has an empty folder per camera. The template passes `rovertrack validate` (0 captures).
+    Prints what to fill in next.
+
+    \b
+    Example:
+      rovertrack init my_traverse --rover rover.yaml --name yard-run-1 --bits 12
+    """
+    from rovertrack.datasets.rover_file import read_rover_file
+    from rovertrack.datasets.template import next_steps, rover_file_bits, write_template
+
+    rig = read_rover_file(rover_file)
+    image_bits: int | dict[str, int] = 12
+    if bits is not None:
+        image_bits = bits
+    else:
+        given = rover_file_bits(rover_file)
+        image_bits = {cam: given.get(cam, 12) for cam in rig.cameras}
+    folder = write_template(
+        traverse,
+        rig,
+        name=name or traverse.resolve().name,
+        image_bits=image_bits,
+        overwrite=overwrite,
+    )
+    for line in next_steps(folder, rig):
+        click.echo(line)

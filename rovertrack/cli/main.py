@@ -32,7 +32,11 @@ _COMMANDS: dict[str, tuple[str, str, str]] = {
         "handoff",
         "Hand the target from the mast to a body camera at one stop (dense stereo).",
     ),
-    "import": ("rovertrack.cli.importers", "import_group", "Import traverses (PDS3 products)."),
+    "import": (
+        "rovertrack.cli.importers",
+        "import_group",
+        "Import traverses (PDS3, Mars 2020 products).",
+    ),
     "init": (
         "rovertrack.cli.datasets",
         "init",
