@@ -11,7 +11,7 @@ _EXISTING = click.Path(exists=True, dir_okay=False, path_type=Path)
 
 @click.group(name="import")
 def import_group() -> None:
-    """Write a traverse from rover products (PDS3 / VICAR)."""
+    """Write a traverse from rover products (PDS3 / VICAR, Mars 2020 raw products)."""
 
 
 @import_group.command()
@@ -87,3 +87,93 @@ def pds3(
     )
     n = len(products)
     click.echo(f"wrote {path} from {n} product{'s' if n > 1 else ''}")
+
+
+@import_group.command()
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
+@click.argument("products", metavar="PRODUCT...", nargs=-1, required=True, type=_EXISTING)
+@click.option(
+    "--poses",
+    type=_EXISTING,
+    default=None,
+    help="CSV site,drive,x_m,y_m,z_m,qw,qx,qy,qz: the rover pose of each (site, drive) in "
+    "the world (the raw metadata has no attitude; docs/dataset-format.md).",
+)
+@click.option("--name", default=None, help="Traverse name (default: OUT's folder name).")
+@click.option(
+    "--rover",
+    "rover",
+    type=_EXISTING,
+    default=None,
+    help="YAML file with a 'rover' section (manifest layout); default: a nominal rig built "
+    "from the first product of each camera.",
+)
+@click.option("--stage", default="approach", show_default=True, help="Stage of every capture.")
+@click.option(
+    "--time-source",
+    type=click.Choice(["start_time", "sclk"]),
+    default="start_time",
+    show_default=True,
+    help="date_taken_utc / start_date_time (UTC) or the spacecraft clock as time_ns.",
+)
+@click.option(
+    "--pair-tolerance-s",
+    type=float,
+    default=0.5,
+    show_default=True,
+    help="Largest time difference (s) between the images of one frame (a stereo pair).",
+)
+@click.option(
+    "--designate",
+    nargs=4,
+    type=(int, str, float, float),
+    default=None,
+    metavar="FRAME CAMERA U V",
+    help="The designated target pixel (u = column, v = row).",
+)
+@click.option("--description", default=None, help="Free text for the manifest.")
+@click.option("--overwrite", is_flag=True, help="Replace an existing traverse at OUT.")
+def m2020(
+    out: Path,
+    products: tuple[Path, ...],
+    poses: Path | None,
+    name: str | None,
+    rover: Path | None,
+    stage: str,
+    time_source: str,
+    pair_tolerance_s: float,
+    designate: tuple[int, str, float, float] | None,
+    description: str | None,
+    overwrite: bool,
+) -> None:
+    """Write the traverse OUT from Mars 2020 raw products (Navcam, Hazcam, Mastcam-Z).
+
+    Each PRODUCT is an image (.png / .IMG), its -metadata.json or its PDS4 .xml label; the
+    product's other files are found next to it. Models are the delivered images' (tiles and
+    subframes as delivered), in the rover frame. What the products lack (the rover's attitude)
+    comes from --poses, else is assumed and printed. Left/right images taken together become
+    one frame.
+
+    Example: rovertrack import m2020 trav NLF_..._095J01.png NRF_..._095J01.png --poses poses.csv
+    """
+    from rovertrack.datasets.importers.m2020 import import_m2020
+    from rovertrack.datasets.importers.m2020_product import TimeSource
+
+    source: TimeSource = "sclk" if time_source == "sclk" else "start_time"
+    result = import_m2020(
+        out,
+        products,
+        poses=poses,
+        name=name,
+        rover=rover,
+        stage=stage,
+        time_source=source,
+        pair_tolerance_s=pair_tolerance_s,
+        description=description,
+        designation=designate,
+        overwrite=overwrite,
+    )
+    n = len(products)
+    click.echo(f"wrote {result.path} from {n} file{'s' if n > 1 else ''}")
+    for line in result.assumptions:
+        click.echo(f"assumed: {line}")
