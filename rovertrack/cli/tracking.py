@@ -25,7 +25,14 @@ EXIT_NOT_DESIGNATED = 1
     help="Folder for results.csv, params.json and provenance.json.",
 )
 @tracker_options
-@click.option("--list-methods", is_flag=True, help="Print the available methods and exit.")
+@click.option(
+    "--list-methods",
+    is_flag=True,
+    is_eager=True,
+    expose_value=False,
+    callback=lambda ctx, _param, value: _list_methods(ctx, value),
+    help="Print the available methods and exit (no TRAVERSE needed).",
+)
 @click.option("-q", "--quiet", is_flag=True, help="Print only the output path.")
 def track(
     traverse: Path,
@@ -34,7 +41,6 @@ def track(
     params_file: Path | None,
     overrides: tuple[str, ...],
     joint_sigma_rad: float,
-    list_methods: bool,
     quiet: bool,
 ) -> None:
     """Track the designated target of TRAVERSE in the mast and body cameras.
@@ -44,9 +50,6 @@ def track(
     be located in 3D (every image is then lost), 2 on bad input (unknown method, bad parameter
     file or key, unreadable traverse).
     """
-    if list_methods:
-        _print_methods()
-        return
     from rovertrack.datasets import open_traverse
     from rovertrack.tracking.params import load_params
     from rovertrack.tracking.run import make_method, track_traverse, write_results
@@ -78,6 +81,13 @@ def track(
     if results and results[0].reason.startswith("designation_failed"):
         click.echo(f"error: {results[0].reason}", err=True)
         raise SystemExit(EXIT_NOT_DESIGNATED)
+
+
+def _list_methods(ctx: click.Context, value: bool) -> None:
+    """``--list-methods``: print the methods and exit before TRAVERSE and --out are required."""
+    if value and not ctx.resilient_parsing:
+        _print_methods()
+        ctx.exit()
 
 
 def _print_methods() -> None:

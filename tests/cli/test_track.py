@@ -74,6 +74,14 @@ def test_unknown_method_and_list(tmp_path: Path) -> None:
     assert res.exit_code == 0 and res.output.startswith("rovertrack: ")
 
 
+def test_list_methods_needs_no_traverse() -> None:
+    res = CliRunner().invoke(cli, ["track", "--list-methods"])
+    assert res.exit_code == 0, res.output
+    assert res.output.startswith("rovertrack: ") and "\ncsrt: " in res.output
+    res = CliRunner().invoke(cli, ["track"])
+    assert res.exit_code == 2 and "Missing argument 'TRAVERSE'" in res.output
+
+
 def test_not_a_traverse_is_named(tmp_path: Path) -> None:
     res = CliRunner().invoke(cli, ["track", str(tmp_path), "-o", str(tmp_path / "o")])
     assert res.exit_code == 2 and "traverse.yaml: missing" in res.output
