@@ -351,6 +351,15 @@ def resolve_inside(root: Path, rel: Any, where: str) -> Path:
 
 
 # ------------------------------------------------------------------------------ captures.csv
+_INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1
+
+
+def _cut(cell: str) -> str:
+    """``repr(cell)``, cut to 40 characters for messages."""
+    text = repr(cell)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
 class RowParser:
     """Parses the cells of one row; every problem goes to the sink, ``ok`` says if none."""
 
@@ -367,7 +376,10 @@ class RowParser:
         try:
             value = int(cell)
         except ValueError:
-            self.bad(name, f"expected an integer, got {cell!r}")
+            self.bad(name, f"expected an integer, got {_cut(cell)}")
+            return 0
+        if not _INT64_MIN <= value <= _INT64_MAX:  # numpy, CSV readers and sorting need int64
+            self.bad(name, f"expected an integer in [-2**63, 2**63 - 1], got {_cut(cell)}")
             return 0
         if minimum is not None and value < minimum:
             self.bad(name, f"expected an integer >= {minimum}, got {value}")

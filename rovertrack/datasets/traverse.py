@@ -27,7 +27,7 @@ from rovertrack.calib.io import read_camera_model
 from rovertrack.calib.rig import Rig
 from rovertrack.datasets.images import read_depth, read_image
 from rovertrack.datasets.parse import Loaded, load, strip_root
-from rovertrack.datasets.schema import Capture, DesignationSpec, path_problem
+from rovertrack.datasets.schema import MANIFEST_NAME, Capture, DesignationSpec, path_problem
 from rovertrack.errors import DatasetError, RovertrackError
 
 __all__ = ["Capture", "DesignationSpec", "Traverse", "open_traverse"]
@@ -300,4 +300,11 @@ def open_traverse(path: str | os.PathLike[str]) -> Traverse:
         On the first structural problem, naming the file, the key or line, and what was
         expected (:func:`rovertrack.datasets.validate_traverse` lists them all).
     """
-    return Traverse(load(path, _raise))  # the shared parser, raising at the first problem
+    folder = Path(path)
+    if folder.name == MANIFEST_NAME and folder.is_file():
+        folder = folder.parent
+
+    def fail(where: str, message: str) -> None:  # name the traverse: a run may open several
+        _raise(where if where.startswith(str(folder)) else f"{folder / where}", message)
+
+    return Traverse(load(path, fail))  # the shared parser, raising at the first problem
