@@ -72,7 +72,7 @@ EXIT_INTERRUPTED = 130
 @click.option(
     "--scheduler",
     metavar="ADDRESS",
-    help="Run the trials on an existing dask cluster (tcp://host:8786) instead.",
+    help="Run the trials on an existing dask cluster (tcp://host:8786; tls, ws, wss) instead.",
 )
 @click.option(
     "--connect-timeout",
@@ -80,7 +80,7 @@ EXIT_INTERRUPTED = 130
     type=click.FloatRange(min=0.1),
     default=5.0,
     show_default=True,
-    help="Seconds to wait for the dask scheduler.",
+    help="Seconds to reach the dask scheduler and hear its answer before failing.",
 )
 @click.option("--seed", type=int, help="Seed of the sampler (TPE).")
 @click.option(
@@ -121,6 +121,10 @@ def tune(
     if scheduler and workers > 1:
         msg = "--workers and --scheduler exclude each other (the cluster's workers run trials)"
         raise click.UsageError(msg)
+    if scheduler:
+        from rovertrack.cluster import scheduler_address
+
+        scheduler = scheduler_address(scheduler)  # a bad address fails before any work
     from rovertrack.tuning._deps import import_optuna
     from rovertrack.tuning.space import load_space
     from rovertrack.tuning.study import SweepConfig, storage_url

@@ -28,8 +28,9 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any
 
+from rovertrack.cluster import DEFAULT_CONNECT_TIMEOUT_S, connect_scheduler
 from rovertrack.errors import ConfigError
-from rovertrack.tuning._deps import import_distributed, import_optuna
+from rovertrack.tuning._deps import import_optuna
 from rovertrack.tuning.objective import evaluate
 from rovertrack.tuning.study import (
     SweepConfig,
@@ -121,26 +122,13 @@ def run_trial(config: SweepConfig, index: int) -> TrialOutcome:
     return TrialOutcome(t.number, t.state.name, value, str(t.user_attrs.get("infeasible", "")))
 
 
-def _connect(address: str, timeout_s: float) -> Any:
-    distributed = import_distributed()
-    try:
-        return distributed.Client(address, timeout=timeout_s, set_as_default=False)
-    except (OSError, TimeoutError, ValueError) as err:
-        msg = (
-            f"--scheduler {address}: cannot reach a dask scheduler within {timeout_s:g} s "
-            f"({type(err).__name__}: {err}); start one with `dask scheduler` and "
-            "`dask worker ADDRESS`, or use --workers"
-        )
-        raise ConfigError(msg) from err
-
-
 def run_sweep(
     config: SweepConfig,
     n_trials: int,
     *,
     workers: int = 1,
     scheduler: str | None = None,
-    connect_timeout_s: float = 5.0,
+    connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
     on_trial: Callable[[TrialOutcome], None] | None = None,
     stop: Callable[[], bool] | None = None,
 ) -> SweepSummary:
@@ -156,7 +144,8 @@ def run_sweep(
     scheduler : str, optional
         Address of a dask scheduler (``tcp://host:8786``): run the trials as tasks there.
     connect_timeout_s : float
-        How long to wait for the scheduler before failing.
+        How long to wait for the scheduler before failing
+        (:func:`rovertrack.cluster.connect_scheduler`).
     on_trial : callable, optional
         Called with each :class:`TrialOutcome` as trials finish (progress).
     stop : callable, optional
@@ -174,7 +163,7 @@ def run_sweep(
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         msg = f"--workers: expected an integer >= 1, got {workers!r}"
         raise ConfigError(msg)
-    client = _connect(scheduler, connect_timeout_s) if scheduler else None
+    client = connect_scheduler(scheduler, connect_timeout_s) if scheduler else None
     outcomes: list[TrialOutcome] = []
 
     def report(o: TrialOutcome) -> None:
