@@ -21,6 +21,10 @@ def calib() -> None:
     MODEL files may be JPL .cahv/.cahvor/.cahvore text, PDS3 products or labels (.IMG, .LBL),
     VICAR (.VIC), Mars 2020 raw-image JSON, OpenCV FileStorage YAML or ROS camera_info YAML;
     the format is chosen by content.
+
+    \b
+    Example:
+      rovertrack calib show NRB_701383954RAS_F0933408NCAM00200M1.IMG
     """
 
 
@@ -50,7 +54,12 @@ def _fmt(value: Any) -> str:
 @click.argument("model", type=_EXISTING)
 @click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")
 def show(model: Path, as_json: bool) -> None:
-    """Print a model's type, parameters, frame, image size and field of view."""
+    """Print a model's type, parameters, frame, image size and field of view.
+
+    \b
+    Example:
+      rovertrack calib show my_traverse/cameras/mast_left.cahvor --json
+    """
     from rovertrack.calib.io import read_camera_model
 
     info = _describe(read_camera_model(model), model)
@@ -322,7 +331,12 @@ def _echo_transform(what: str, T: Any) -> None:
     help="CSV to write with header u,v (pixels; empty where a point does not project).",
 )
 def project(model: Path, points_csv: Path, out_csv: Path) -> None:
-    """Project 3D points to pixels (u = column, v = row, (0, 0) = centre of the top-left pixel)."""
+    """Project 3D points to pixels (u = column, v = row, (0, 0) = centre of the top-left pixel).
+
+    \b
+    Example:
+      rovertrack calib project navcam.cahvor --points points.csv --out pixels.csv
+    """
     from rovertrack.calib.io import read_camera_model
     from rovertrack.fileio import read_csv_columns, write_csv_columns
 
@@ -347,7 +361,12 @@ def project(model: Path, points_csv: Path, out_csv: Path) -> None:
     help="CSV to write with header ox,oy,oz,dx,dy,dz (ray origin in metres, unit direction).",
 )
 def unproject(model: Path, pixels_csv: Path, out_csv: Path) -> None:
-    """Turn pixels into rays (origin and unit direction in the model's frame)."""
+    """Turn pixels into rays (origin and unit direction in the model's frame).
+
+    \b
+    Example:
+      rovertrack calib unproject navcam.cahvor --pixels pixels.csv --out rays.csv
+    """
     from rovertrack.calib.io import read_camera_model
     from rovertrack.fileio import read_csv_columns, write_csv_columns
 

@@ -18,6 +18,10 @@ def validate(ctx: click.Context, traverse: Path, as_json: bool) -> None:
     TRAVERSE is the folder (or its traverse.yaml). Prints every problem, one per line (file,
     key or line, what was expected), or "TRAVERSE: ok (N captures, M frames, cameras ...)".
     Exit status: 0 ok, 1 problems found, 2 bad usage or not a traverse.
+
+    \b
+    Example:
+      rovertrack validate my_traverse --json
     """
     from rovertrack.datasets import validate_traverse
     from rovertrack.datasets.schema import MANIFEST_NAME
