@@ -70,6 +70,9 @@ class CheckedTraverse(Traverse):
         self.problems: list[str] = []
         self._checked: set[tuple[int, str]] = set()
 
+    def __enter__(self) -> CheckedTraverse:
+        return self
+
     def _record(self, cap: Capture, column: str, found: str | None) -> None:
         self._checked.add((cap.index, column))
         if found is not None:

@@ -129,7 +129,10 @@ def _describe_change(folder: Path, doc: dict[str, Any], key: dict[str, Any],
         old = json.loads((folder / INPUTS_NAME).read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         old = {}
-    names = changed_inputs(old if isinstance(old, dict) else {}, inputs) or ["(unknown)"]
+    if not isinstance(old, dict) or not old.get("files"):
+        why = f"its {INPUTS_NAME} is missing or unreadable"
+        return f"the traverse changed since the earlier run ({why}); starting over"
+    names = changed_inputs(old, inputs) or [f"{INPUTS_NAME} itself"]
     shown = ", ".join(names[:_NAMED]) + (
         f" and {len(names) - _NAMED} more" if len(names) > _NAMED else ""
     )
