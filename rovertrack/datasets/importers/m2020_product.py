@@ -46,6 +46,7 @@ _IMAGE_EXT = (".png", ".PNG", ".IMG", ".img")
 _META = "-metadata.json"
 # M2020 instruments not named like MSL's: Mastcam-Z (on the mast), the SuperCam RMI.
 _M2020_CAMERAS = {"MCZ_LEFT": ("mastcamz_left", True), "MCZ_RIGHT": ("mastcamz_right", True)}
+_SCLK = re.compile(r"([0-9]{1,15})(?:\.([0-9]{1,9}))?")
 _IMAGE_ID = re.compile(r"_[A-Z_]([0-9]{3})([0-9]{4})([A-Z]{4}[0-9]{5})_")
 
 
@@ -243,6 +244,19 @@ def _indices(node: Any, item: str) -> dict[str, int]:
     return out
 
 
+def _descendant_text(node: Any, name: str) -> str:
+    """Text of the first descendant named ``name`` in any namespace ("" if none).
+
+    The PDS common namespace is the labels' default one, which pds4_tools' paths do not match
+    reliably (``Local_Internal_Reference`` inside a ``geom:`` class), so its names are matched
+    by their local part.
+    """
+    for e in node.iter():
+        if str(e.tag).rsplit("}", 1)[-1] == name and e.text:
+            return str(e.text).strip()
+    return ""
+
+
 def _quaternion_T(node: Any, source: str) -> FloatArray:
     """``T_reference_from_frame`` of a ``geom:Coordinate_Space_Definition``."""
     t = _vector(node, "geom:Vector_Origin_Offset", ("x_position", "y_position", "z_position"),
@@ -310,7 +324,10 @@ def _label_part(path: Path) -> dict[str, Any]:
         mtype = int(t)
         param = _number(model, "geom:cahvore_model_parameter", where)
         linearity = param if mtype == 3 else (1.0 if mtype == 1 else 0.0)
-    frame = cam.findtext(".//geom:Coordinate_Space_Reference//geom:coordinate_space_frame_type")
+    frame = cam.findtext(
+        "geom:Coordinate_Space_Reference/geom:Coordinate_Space_Indexed/"
+        "geom:coordinate_space_frame_type"
+    )
     if frame is not None and frame.strip() != ROVER_FRAME:
         msg = (
             f"{src}: geom:Camera_Model_Parameters: the model is in {frame.strip()!r}; only "
@@ -348,7 +365,8 @@ def _label_part(path: Path) -> dict[str, Any]:
     for cs in label.findall(".//geom:Coordinate_Space_Definition"):
         present = cs.find("geom:Coordinate_Space_Present/geom:Coordinate_Space_Indexed")
         name = None if present is None else present.findtext("geom:coordinate_space_frame_type")
-        ref = cs.findtext(".//geom:Coordinate_Space_Reference//local_identifier_reference") or ""
+        ref_node = cs.find("geom:Coordinate_Space_Reference")
+        ref = "" if ref_node is None else _descendant_text(ref_node, "local_identifier_reference")
         if name and name.strip() == ROVER_FRAME and ref.strip().upper().startswith("SITE_FRAME"):
             out["T_site_from_rover"] = _quaternion_T(cs, f"{src}: {ROVER_FRAME} definition")
             out["pose_site"] = _indices(present, "geom:Coordinate_Space_Index").get("SITE")
@@ -371,19 +389,15 @@ def _label_part(path: Path) -> dict[str, Any]:
 # ------------------------------------------------------------------------ one product
 def _time(value: Any, sclk: Any, source: str, time_source: TimeSource, where: str) -> int:
     if time_source == "sclk":
-        try:
-            s = float(sclk)
-        except (TypeError, ValueError):
-            s = math.nan
-        if not (math.isfinite(s) and s >= 0):
+        # the count's decimal text, not a float: 726421425.133 s is not exact in binary
+        m = _SCLK.fullmatch(str(sclk).strip()) if isinstance(sclk, str | int | float) else None
+        if m is None or isinstance(sclk, bool):
             msg = (
                 f"{source}: sclk: missing or not a clock count ({sclk!r}); "
                 "try time source 'start_time'"
             )
             raise DatasetError(msg)
-        text = f"{s:.9f}"
-        whole, frac = text.split(".")
-        return int(whole) * 10**9 + int(frac)
+        return int(m.group(1)) * 10**9 + int((m.group(2) or "").ljust(9, "0"))
     t = utc_ns(str(value)) if value is not None else None
     if t is None:
         msg = f"{source}: {where}: missing or not a UTC time ({value!r}); try time source 'sclk'"
