@@ -61,6 +61,10 @@ def handoff(
     rendered into the body camera; black = no data), OUT/synthetic_mask.png and OUT/overlay.png
     (synthetic and real crops with the target marked). Exits 0 when the handoff gave a pixel,
     1 when it failed (the reason is in the JSON and on stderr), 2 on bad input.
+
+    \b
+    Example:
+      rovertrack handoff out/demo/traverse -o out/handoff --method combined
     """
     import numpy as np
 
@@ -68,10 +72,11 @@ def handoff(
     from rovertrack.datasets import open_traverse
     from rovertrack.datasets.images import write_picture
     from rovertrack.errors import DatasetError
-    from rovertrack.fileio import atomic_write_text
+    from rovertrack.fileio import atomic_write_text, ensure_dir
     from rovertrack.handoff.handoff import handoff as run_handoff
     from rovertrack.handoff.overlay import match_overlay, synthetic_png_arrays
 
+    ensure_dir(out, probe=True)  # an unusable OUT fails here, before any work
     with open_traverse(traverse) as tr:
         if stop is None:
             stops = [c.stop for c in tr.captures if c.stage == "handoff"]
@@ -87,7 +92,6 @@ def handoff(
             cap = tr.capture(result.frame, result.camera)
             body_image = tr.image(cap)
             truth = cap.target_pixel_true
-    out.mkdir(parents=True, exist_ok=True)
 
     def png(name: str, arr: np.ndarray) -> None:
         write_picture(out / name, arr)

@@ -21,7 +21,7 @@ from rovertrack.calib.io import write_camera_model
 from rovertrack.datasets.images import write_depth, write_image
 from rovertrack.datasets.schema import CAPTURES_NAME, MANIFEST_NAME
 from rovertrack.errors import CalibrationError, DatasetError
-from rovertrack.fileio import atomic_write_bytes
+from rovertrack.fileio import atomic_write_bytes, ensure_dir, read_bytes
 
 __all__ = [
     "EXTENSIONS",
@@ -64,7 +64,7 @@ def prepare_folder(path: Path, overwrite: bool) -> None:
     entries = sorted(e.name for e in p.iterdir()) if p.exists() else []
     if entries:
         if not overwrite:
-            msg = f"{p}: folder exists and is not empty; pass overwrite=True to replace it"
+            msg = f"{p}: folder exists and is not empty; --overwrite (overwrite=True) replaces it"
             raise DatasetError(msg)
         foreign = [e for e in entries if e not in LAYOUT and not e.startswith(".")]
         if foreign:
@@ -77,14 +77,14 @@ def prepare_folder(path: Path, overwrite: bool) -> None:
                 shutil.rmtree(q)
             elif e in LAYOUT or e.endswith(".tmp"):
                 q.unlink(missing_ok=True)
-    p.mkdir(parents=True, exist_ok=True)
+    ensure_dir(p, probe=True)  # OutputError: a read-only folder or a file in the way
 
 
 def write_model(root: Path, model: CameraModel, stem: str) -> str:
     """Write ``model`` as ``<root>/<stem><ext>``; return that path relative to ``root``."""
     ext, fmt = model_extension(model)
     rel = f"{stem}{ext}"
-    (root / rel).parent.mkdir(parents=True, exist_ok=True)
+    ensure_dir((root / rel).parent)
     write_camera_model(model, root / rel, format=fmt)
     return rel
 
@@ -106,13 +106,13 @@ def write_capture_files(
     ``depth_m`` is written as a float32 range map at ``depth_rel``, ``model`` at
     ``model_stem`` (:func:`write_model`).
     """
-    (root / image_rel).parent.mkdir(parents=True, exist_ok=True)
+    ensure_dir((root / image_rel).parent)
     if isinstance(image, Path):
-        atomic_write_bytes(root / image_rel, image.read_bytes())
+        atomic_write_bytes(root / image_rel, read_bytes(image, what="the image"))
     else:
         write_image(root / image_rel, image, format=image_format)
     if depth_rel is not None:
-        (root / depth_rel).parent.mkdir(parents=True, exist_ok=True)
+        ensure_dir((root / depth_rel).parent)
         write_depth(root / depth_rel, np.asarray(depth_m))
     if model is not None:
         write_model(root, model, model_stem)

@@ -19,7 +19,7 @@ from typing import Any
 
 from rovertrack import __version__
 from rovertrack.errors import DatasetError
-from rovertrack.fileio import atomic_write_text, read_text
+from rovertrack.fileio import atomic_write_text, ensure_dir, read_text
 from rovertrack.provenance import git_revision
 from rovertrack.tracking.params import TrackerParams
 from rovertrack.tracking.result import RESULT_COLUMNS, TrackResult
@@ -55,8 +55,7 @@ def write_results(
     Path
         The ``results.csv`` written.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = ensure_dir(out_dir)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(RESULT_COLUMNS)

@@ -215,7 +215,9 @@ def test_manifest_is_written_last_and_not_after_an_error(tmp_path: Path) -> None
 
 def test_overwrite_rules(tmp_path: Path) -> None:
     write_small_traverse(tmp_path / "t", frames=2)
-    with pytest.raises(DatasetError, match="not empty; pass overwrite=True"):
+    with pytest.raises(
+        DatasetError, match=r"not empty; --overwrite \(overwrite=True\) replaces it"
+    ):
         TraverseWriter(tmp_path / "t", small_rig(), name="again")
     with TraverseWriter(tmp_path / "t", small_rig(), name="again", overwrite=True) as w:
         w.add_capture(**_capture())
