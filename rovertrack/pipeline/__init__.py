@@ -15,9 +15,12 @@ streamed to ``frames.csv`` with the truth, :mod:`~rovertrack.pipeline.frames`, a
    :func:`rovertrack.evaluation.metrics.traverse_metrics`).
 
 Several traverses (:func:`run_batch`, :mod:`~rovertrack.pipeline.batch`) run in parallel
-processes, each in its own folder, with ``summary.csv`` / ``summary.json``. ``--resume`` keeps
-finished work (:mod:`~rovertrack.pipeline.state`). Reports and videos read these outputs
-(:mod:`rovertrack.evaluation.report`, :mod:`rovertrack.evaluation.video`).
+processes, each in its own folder (made beside it and swapped in when complete,
+:mod:`~rovertrack.pipeline.outdir`), with ``summary.csv`` / ``summary.json``. Inputs are checked
+as ``rovertrack validate`` checks them (:mod:`~rovertrack.pipeline.checks`). ``--resume`` keeps
+finished work while the traverse's content is unchanged (:mod:`~rovertrack.pipeline.state`).
+Reports and videos read these outputs (:mod:`rovertrack.evaluation.report`,
+:mod:`rovertrack.evaluation.video`).
 """
 
 from rovertrack.pipeline.batch import (
