@@ -11,7 +11,12 @@ _EXISTING = click.Path(exists=True, dir_okay=False, path_type=Path)
 
 @click.group(name="import")
 def import_group() -> None:
-    """Write a traverse from rover products (PDS3 / VICAR, Mars 2020 raw products)."""
+    """Write a traverse from rover products (PDS3 / VICAR, Mars 2020 raw products).
+
+    \b
+    Example:
+      rovertrack import pds3 msl_trav NRB_701383954RAS_F0933408NCAM00200M1.IMG
+    """
 
 
 @import_group.command()
@@ -68,6 +73,11 @@ def pds3(
     Camera models (per capture, rover frame) and rover poses come from the labels; the world
     frame is the SITE_FRAME of the first product in time. Images taken together (within
     --pair-tolerance-s, same sequence and drive) become one frame.
+
+    \b
+    Example:
+      rovertrack import pds3 msl_trav NRB_701383954RAS_F0933408NCAM00200M1.IMG \\
+          --designate 0 navcam_right 512 600
     """
     from rovertrack.datasets.importers.pds3 import import_pds3
     from rovertrack.datasets.importers.pds3_product import TimeSource
@@ -154,7 +164,9 @@ def m2020(
     comes from --poses, else is assumed and printed. Left/right images taken together become
     one frame.
 
-    Example: rovertrack import m2020 trav NLF_..._095J01.png NRF_..._095J01.png --poses poses.csv
+    \b
+    Example:
+      rovertrack import m2020 trav NLF_..._095J01.png NRF_..._095J01.png --poses poses.csv
     """
     from rovertrack.datasets.importers.m2020 import import_m2020
     from rovertrack.datasets.importers.m2020_product import TimeSource

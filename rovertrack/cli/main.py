@@ -108,7 +108,12 @@ class LazyGroup(click.Group):
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="rovertrack")
 def cli() -> None:
-    """Re-run a planetary rover's target tracking offline on recorded traverses."""
+    """Re-run a planetary rover's target tracking offline on recorded traverses.
+
+    \b
+    Example:
+      rovertrack simulate out/t --preset small && rovertrack run out/t -o out/run
+    """
 
 
 EXIT_TERMINATED = 128 + 15  # the shell's code for SIGTERM

@@ -42,6 +42,10 @@ def simulate(
     """Simulate a single-command approach to a target ~10 m away and write it to OUT.
 
     The same preset, parameters and seed write byte-identical traverses.
+
+    \b
+    Example:
+      rovertrack simulate out/seed7 --preset small --seed 7 --set scenario.step_m=0.7
     """
     from rovertrack.sim.config import load_config, to_dict
 

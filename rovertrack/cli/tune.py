@@ -117,6 +117,10 @@ def tune(
     (search space, traverse, unreachable scheduler or storage), 130 when interrupted: Ctrl-C
     lets the running trials finish, keeps every finished trial and writes the outputs (a
     second Ctrl-C aborts at once).
+
+    \b
+    Example:
+      rovertrack tune out/t1 out/t2 -o out/tune --trials 50 --objective p95 --workers 2
     """
     if scheduler and workers > 1:
         msg = "--workers and --scheduler exclude each other (the cluster's workers run trials)"
