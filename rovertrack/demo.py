@@ -128,13 +128,13 @@ def run(out_dir: Path, preset: str = "demo", *, quiet: bool = False) -> dict[str
     from rovertrack.evaluation.contact_sheet import contact_sheet
     from rovertrack.evaluation.report import write_report
     from rovertrack.evaluation.video import write_video
-    from rovertrack.fileio import atomic_write_text
+    from rovertrack.fileio import atomic_write_text, ensure_dir
     from rovertrack.pipeline import run_batch
     from rovertrack.sim.config import load_config
     from rovertrack.sim.scenario import made_with, simulate
 
     t0 = time.perf_counter()
-    out_dir.mkdir(parents=True, exist_ok=True)
+    ensure_dir(out_dir, probe=True)
     traverse = out_dir / "traverse"
     cfg = load_config(preset)
     summary: dict[str, Any] = {"rovertrack_version": __version__, "preset": preset}

@@ -129,6 +129,7 @@ def tune(
         from rovertrack.cluster import scheduler_address
 
         scheduler = scheduler_address(scheduler)  # a bad address fails before any work
+    from rovertrack.fileio import ensure_dir
     from rovertrack.tuning._deps import import_optuna
     from rovertrack.tuning.space import load_space
     from rovertrack.tuning.study import SweepConfig, storage_url
@@ -139,7 +140,7 @@ def tune(
     _check_traverses(paths)
     optuna = import_optuna()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    out.mkdir(parents=True, exist_ok=True)
+    ensure_dir(out, probe=True)  # OutputError (exit 2): a read-only OUT or a file in the way
     config = SweepConfig(
         storage=storage_url(out, storage),
         study_name=study_name,
