@@ -237,6 +237,22 @@ def test_bad_products_are_refused_and_nothing_is_written(tmp_path: Path) -> None
     assert not (tmp_path / "t").exists()
 
 
+def test_img_products_are_read_like_pngs(tmp_path: Path) -> None:
+    from tests.datasets.test_pds3_image import write_img
+
+    paths, _ = write_pair(tmp_path / "p")
+    rng = np.random.default_rng(3)
+    data = rng.integers(0, 4096, (1, 240, 160)).astype(np.uint16)
+    img = write_img(paths[0].with_suffix(".IMG"), data, "MSB_UNSIGNED_INTEGER", 16,
+                    label_records=4)  # fmt: skip
+    paths[0].unlink()  # the left product is X.IMG + X-metadata.json
+    result = import_m2020(tmp_path / "t", [img.with_name(img.stem + "-metadata.json"), paths[1]])
+    with datasets.open_traverse(result.path) as trav:
+        cl = trav.capture(0, "navcam_left")
+        np.testing.assert_array_equal(trav.image(cl, normalize=False), data[0])
+        assert trav.image_bits == {"navcam_left": 16, "navcam_right": 8}
+
+
 def test_a_product_named_by_several_files_counts_once(tmp_path: Path) -> None:
     paths, _ = write_pair(tmp_path / "p")
     meta = [p.with_name(p.stem + "-metadata.json") for p in paths]
