@@ -54,6 +54,8 @@ class PinholeFit:
         source model's domain, or outside the fitted model's domain.
     range_m : float
         Distance along each ray of the fitted points (metres).
+    grid_shape : (int, int)
+        Grid pixels across and down the image.
     """
 
     model: PinholeModel
@@ -62,6 +64,7 @@ class PinholeFit:
     n_points: int
     n_left_out: int
     range_m: float
+    grid_shape: tuple[int, int]
 
 
 def _initial(model: CameraModel) -> tuple[FloatArray, FloatArray]:
@@ -75,11 +78,11 @@ def _initial(model: CameraModel) -> tuple[FloatArray, FloatArray]:
         return np.asarray(K, dtype=np.float64), np.asarray(T, dtype=np.float64)
 
 
-def _grid(width: int, height: int, n: int) -> FloatArray:
+def _grid(width: int, height: int, n: int) -> tuple[FloatArray, tuple[int, int]]:
     u = np.linspace(0.0, width - 1.0, max(2, min(n, width)))
     v = np.linspace(0.0, height - 1.0, max(2, min(n, height)))
     uu, vv = np.meshgrid(u, v)
-    return np.stack([uu.ravel(), vv.ravel()], axis=1)
+    return np.stack([uu.ravel(), vv.ravel()], axis=1), (u.size, v.size)
 
 
 def fit_pinhole(
@@ -137,7 +140,7 @@ def fit_pinhole(
     K0, T0 = _initial(model)
     centre = T0[:3, 3].copy()
     R0 = T0[:3, :3].T  # R_cam_from_frame
-    pixels = _grid(model.width, model.height, grid)
+    pixels, shape = _grid(model.width, model.height, grid)
     origins, dirs = model.unproject(pixels)
     points = origins + range_m * dirs
     with np.errstate(invalid="ignore"):
@@ -212,4 +215,5 @@ def fit_pinhole(
         n_points=int(ok.sum()),
         n_left_out=int(len(pixels) - ok.sum()),
         range_m=float(range_m),
+        grid_shape=shape,
     )

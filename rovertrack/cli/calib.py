@@ -143,7 +143,7 @@ def convert(src: Path, dst: Path, fmt: str | None, fit: str | None, distortion: 
 
     \b
     Examples:
-      rovertrack calib convert NRB_0933408NCAM.IMG navcam.cahvor
+      rovertrack calib convert NRB_701383954RAS_F0933408NCAM00200M1.IMG navcam.cahvor
       rovertrack calib convert haz.cahvore haz_ros.yaml --fit ros --distortion rational_polynomial
     """
     from rovertrack.calib.io import read_camera_model, write_camera_model
@@ -170,11 +170,11 @@ def convert(src: Path, dst: Path, fmt: str | None, fit: str | None, distortion: 
     from rovertrack.geometry import T_to_q_wxyz_t, rpy_from_R
 
     result = fit_pinhole(model, distortion=distortion)  # type: ignore[arg-type]
-    side = round(math.sqrt(result.n_points + result.n_left_out))
+    nu, nv = result.grid_shape
     click.echo(
         f"fitted a pinhole model ({distortion}) to the {model.kind} model: residual "
         f"{result.rms_px:.4f} px rms, {result.max_px:.4f} px max over {result.n_points} pixels "
-        f"({side} x {side} grid, points {result.range_m:g} m along each ray)"
+        f"({nu} x {nv} grid, points {result.range_m:g} m along each ray)"
     )
     if result.n_left_out:
         click.echo(

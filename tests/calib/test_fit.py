@@ -33,7 +33,7 @@ def test_fit_recovers_a_pinhole_models_parameters() -> None:
     fit = fit_pinhole(truth, grid=24)
     m = fit.model
     assert fit.rms_px < 1e-6 and fit.max_px < 1e-5
-    assert fit.n_left_out == 0 and fit.n_points == 24 * 24
+    assert fit.n_left_out == 0 and fit.n_points == 24 * 24 and fit.grid_shape == (24, 24)
     np.testing.assert_allclose([m.fx, m.fy, m.cx, m.cy], [420.0, 418.0, 330.5, 236.25], atol=1e-6)
     np.testing.assert_allclose(m.distortion_coefficients, truth.distortion_coefficients, atol=1e-7)
     np.testing.assert_allclose(m.T_frame_from_cam, truth.T_frame_from_cam, atol=1e-9)
