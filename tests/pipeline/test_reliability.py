@@ -114,26 +114,33 @@ def test_run_refuses_what_validate_rejects_with_its_message(
 
 
 # ------------------------------------------------------------------ flagged as images are read
-def _as_8_bit(img: np.ndarray) -> np.ndarray:
-    return (img >> 4).astype(np.uint8)
+_PNG = "images/mast_left/000003.png"
 
 
-def _over_12_bits(img: np.ndarray) -> np.ndarray:
-    out = img.copy()
-    out[0, 0] = 5000  # > 2**12 - 1
-    return out
+def _as_8_bit(tr: Path) -> None:
+    write_image(tr / _PNG, (read_image(tr / _PNG) >> 4).astype(np.uint8))
 
 
-@pytest.mark.parametrize(("damage", "words"), [(_as_8_bit, "is uint8, too small"),
-                                               (_over_12_bits, "outside 0..4095")])  # fmt: skip
+def _over_12_bits(tr: Path) -> None:
+    img = read_image(tr / _PNG).copy()
+    img[0, 0] = 5000  # > 2**12 - 1
+    write_image(tr / _PNG, img)
+
+
+@pytest.mark.parametrize(
+    ("damage", "words"),
+    [
+        (_as_8_bit, "000003.png is uint8, too small"),
+        (_over_12_bits, "..5000, outside 0..4095 (rover.cameras.mast_left.bits = 12)"),
+    ],
+)
 def test_an_image_that_does_not_fit_its_bits_is_a_problem_with_exit_1(
-    small_traverse: Path, tmp_path: Path, damage: Callable[[np.ndarray], np.ndarray], words: str
+    small_traverse: Path, tmp_path: Path, damage: Callable[[Path], None], words: str
 ) -> None:
     tr = copy_traverse(small_traverse, tmp_path / "damaged")
-    png = tr / "images/mast_left/000003.png"
-    write_image(png, damage(read_image(png)))
+    damage(tr)
     (expected,) = (str(p) for p in validate_traverse(tr).problems)
-    assert words in expected and "000003.png" in expected
+    assert words in expected
     out = tmp_path / "out"
     res = CliRunner().invoke(cli, ["run", str(tr), "-o", str(out)])
     assert res.exit_code == 1, res.output
