@@ -11,7 +11,7 @@ _EXISTING = click.Path(exists=True, dir_okay=False, path_type=Path)
 
 @click.group(name="import")
 def import_group() -> None:
-    """Write a traverse from rover products (PDS3 / VICAR, Mars 2020 raw products).
+    """Write a traverse from rover products (PDS3 / VICAR, Mars 2020 raw products) or ROS bags.
 
     \b
     Example:
@@ -189,3 +189,63 @@ def m2020(
     click.echo(f"wrote {result.path} from {n} file{'s' if n > 1 else ''}")
     for line in result.assumptions:
         click.echo(f"assumed: {line}")
+
+
+@import_group.command()
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
+@click.argument("bags", metavar="BAG...", nargs=-1, required=True,
+                type=click.Path(exists=True, path_type=Path))  # fmt: skip
+@click.option("--map", "map_file", type=_EXISTING, required=True,
+              help="MAP.yaml: topics, frames and joints (docs/dataset-format.md).")  # fmt: skip
+@click.option("--name", default=None, help="Traverse name (default: OUT's folder name).")
+@click.option(
+    "--designate",
+    nargs=4,
+    type=(int, str, float, float),
+    default=None,
+    metavar="FRAME CAMERA U V",
+    help="The designated target pixel (u = column, v = row); overrides the map's.",
+)
+@click.option("--description", default=None, help="Free text for the manifest.")
+@click.option("--skip-bad", is_flag=True,
+              help="Leave bad messages out (listed, with the frames they affect) instead of "
+              "refusing the bags.")  # fmt: skip
+@click.option("--overwrite", is_flag=True, help="Replace an existing traverse at OUT.")
+def rosbag(
+    out: Path,
+    bags: tuple[Path, ...],
+    map_file: Path,
+    name: str | None,
+    designate: tuple[int, str, float, float] | None,
+    description: str | None,
+    skip_bad: bool,
+    overwrite: bool,
+) -> None:
+    """Write the traverse OUT from ROS 1 .bag files or ROS 2 bags (sqlite3, mcap).
+
+    Images and CameraInfo per camera, /tf_static and /tf for the rig, /joint_states for the
+    mast, odometry (or PoseWithCovarianceStamped) for the pose and its covariance, as MAP.yaml
+    names them; no ROS installation needed. Images taken together become one frame; stops are
+    where the rover stands still.
+
+    \b
+    Example:
+      rovertrack import rosbag trav run3.bag --map docs/examples/rosbag-map.yaml
+    """
+    from rovertrack.datasets.importers.rosbag import import_rosbag
+
+    result = import_rosbag(
+        out, bags, bag_map=map_file, name=name, description=description,
+        designation=designate, skip_bad=skip_bad, overwrite=overwrite,
+    )  # fmt: skip
+    n = len(bags)
+    click.echo(
+        f"wrote {result.path}: {result.n_frames} frames, {result.n_captures} images from "
+        f"{n} bag{'s' if n > 1 else ''}"
+    )
+    for line in result.notes:
+        click.echo(f"note: {line}")
+    for line in result.skipped:
+        click.echo(f"skipped: {line}")
+    for line in result.affected:
+        click.echo(f"affected: {line}")

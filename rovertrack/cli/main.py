@@ -35,7 +35,7 @@ _COMMANDS: dict[str, tuple[str, str, str]] = {
     "import": (
         "rovertrack.cli.importers",
         "import_group",
-        "Import traverses (PDS3, Mars 2020 products).",
+        "Import traverses (PDS3, Mars 2020 products, ROS bags).",
     ),
     "init": (
         "rovertrack.cli.datasets",
