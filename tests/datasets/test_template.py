@@ -6,9 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from rovertrack.datasets import open_traverse, validate_traverse
 from rovertrack.datasets.images import write_picture
+from rovertrack.datasets.rover_file import read_rover_file
 from rovertrack.datasets.schema import COLUMNS
 from rovertrack.datasets.template import next_steps, rover_file_bits, write_template
 from rovertrack.errors import DatasetError
@@ -73,3 +75,29 @@ def test_rover_file_bits_of_files_without_any(tmp_path: Path) -> None:
     (tmp_path / "bad.yaml").write_text("rover: [\n")
     assert rover_file_bits(tmp_path / "bad.yaml") == {}
     assert rover_file_bits(tmp_path / "missing.yaml") == {}
+
+
+def test_template_of_a_rover_without_a_mast(tmp_path: Path, rig) -> None:
+    src = write_template(tmp_path / "src", rig, name="src", image_bits=8)
+    manifest = yaml.safe_load((src / "traverse.yaml").read_text())
+    rover = manifest["rover"]
+    gone = {"pan", "tilt", "mast_left", "mast_right"}
+    rover["frames"] = {k: v for k, v in rover["frames"].items() if k not in gone}
+    rover["cameras"] = {k: v for k, v in rover["cameras"].items() if k not in gone}
+    rover["stereo_pairs"] = {k: v for k, v in rover["stereo_pairs"].items() if not set(v) & gone}
+    rover["mast"] = None
+    (src / "traverse.yaml").write_text(yaml.safe_dump(manifest))
+    body_rig = read_rover_file(src)
+    folder = write_template(tmp_path / "t", body_rig, name="body", image_bits=8)
+    lines = next_steps(folder, body_rig)
+    assert "(mast: none; body: hazcam_front_left, hazcam_front_right)" in lines[1]
+    row = next(line.strip() for line in lines if line.strip().startswith("1000000000,"))
+    assert (
+        row.split(",")[4:10]
+        == ["hazcam_front_left", "images/hazcam_front_left/000000.png"] + [""] * 4
+    )
+    write_picture(folder / "images/hazcam_front_left/000000.png", np.zeros((48, 64), np.uint8))
+    with (folder / "captures.csv").open("a") as f:
+        f.write(row + "\n")
+    report = validate_traverse(folder)
+    assert report.ok, report.format()
