@@ -318,3 +318,38 @@ def test_a_killed_rerun_leaves_the_complete_output_then_resume_finishes(
     assert {k: v for k, v in m.items() if k not in drop} == {
         k: v for k, v in r.items() if k not in drop
     }
+
+
+# ------------------------------------------------------------------ output folders
+def test_an_output_folder_that_cannot_hold_the_run_is_refused_before_any_work(
+    small_traverse: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "small").write_text("a file where the traverse's folder goes")
+    res = _run(small_traverse, out)
+    assert res.exit_code == 2
+    assert res.stderr.strip().splitlines() == [
+        f"error: {out / 'small'}: a file of that name is in the way (expected the traverse's "
+        "folder)"
+    ]
+    assert sorted(p.name for p in out.iterdir()) == ["small"]
+    (tmp_path / "file").write_text("x")
+    under = _run(small_traverse, tmp_path / "file" / "out")
+    assert under.exit_code == 2 and len(under.stderr.strip().splitlines()) == 1
+    assert str(tmp_path / "file") in under.stderr
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes in read-only folders")
+def test_a_read_only_output_folder_is_refused_before_any_work(
+    small_traverse: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    out.chmod(0o555)
+    try:
+        res = _run(small_traverse, out)
+    finally:
+        out.chmod(0o755)
+    assert res.exit_code == 2 and "cannot write in the folder" in res.stderr
+    assert list(out.iterdir()) == []
