@@ -3,8 +3,10 @@
 In the order a handoff runs them:
 
 * :mod:`~rovertrack.handoff.stereo`: dense stereo of the mast pair (region of interest around
-  the target, OpenCV SGBM 3-way, left-right check, speckle filter) -> a coloured cloud in the
-  rover frame (:func:`dense_stereo` -> :class:`StereoCloud`);
+  the target, OpenCV SGBM 3-way with its left border padded, left-right check, speckle filter)
+  -> a coloured cloud in the rover frame (:func:`dense_stereo` -> :class:`StereoCloud`); the
+  target's disparity from it, refused when its neighbourhood does not share it
+  (:mod:`~rovertrack.handoff.disparity`);
 * :mod:`~rovertrack.handoff.geometric`: the baseline and prior: the 3D target projected into
   the body camera, with the extrinsic calibration's uncertainty (:func:`geometric_handoff`);
 * :mod:`~rovertrack.handoff.reproject`: the cloud rendered into the body camera through its
@@ -27,6 +29,7 @@ would shadow it).
 
 from rovertrack.handoff.calib_error import BodyExtrinsicError, with_body_extrinsic_error
 from rovertrack.handoff.core import ImageHandoff, image_handoff, move_points, registration_model
+from rovertrack.handoff.disparity import disparity_support
 from rovertrack.handoff.geometric import calibration_covariance, geometric_handoff, search_half_size
 from rovertrack.handoff.handoff import (
     METHODS,
@@ -58,6 +61,7 @@ __all__ = [
     "StereoParams",
     "calibration_covariance",
     "dense_stereo",
+    "disparity_support",
     "geometric_handoff",
     "image_handoff",
     "match_synthetic",

@@ -20,7 +20,8 @@ logged kinematics and the logged body camera models. From these:
 
 Failures of normal operation are results (``status == "failed"`` with a reason): no mast image
 or no stereo partner at the stop, no body image, the target not locatable in 3D, an empty
-overlap between the views, all-invalid disparities, a failed match.
+overlap between the views, all-invalid disparities, a target disparity its neighbourhood does
+not share (``target_disparity_inconsistent``), a failed match.
 """
 
 from __future__ import annotations
@@ -275,8 +276,11 @@ def handoff(
     timings["stereo"] = 1e3 * (time.perf_counter() - t0)
     if cloud is None or not cloud.ok:
         return failed(problem, **extra)
-    # The target as the cloud places it (consistent with its texture in the synthetic view).
-    X_cloud = cloud.point_at(px_mast)
+    # The target as the cloud places it (consistent with its texture in the synthetic view);
+    # a disparity its neighbourhood does not share would place it off its texture.
+    X_cloud, why = cloud.target_point(px_mast)
+    if why == "target_disparity_inconsistent":
+        return failed(why, **extra)
     if np.all(np.isfinite(X_cloud)):
         X_body = apply(T_body_from_mast, X_cloud)
     pts = move_points(T_body_from_mast, cloud.points[cloud.valid])

@@ -18,7 +18,11 @@ the handoff averages the per-pixel disparity noise over hundreds of pixels.
 
 Failures are values: :class:`StereoCloud` has a ``status`` and a ``reason``
 (``"no_overlap"``: the region of interest sees nothing of the rectified pair;
-``"all_invalid_disparity"``: no pixel passed the filters).
+``"all_invalid_disparity"``: no pixel passed the filters), and
+:meth:`StereoCloud.target_point` says when the target's disparity disagrees with its
+neighbourhood (:func:`disparity_support`): SGBM fattens a near surface over the far one beside
+it in patches that pass its own left-right check, and a target placed by such a patch lands
+its template's texture pixels off in the synthetic view (one Middlebury target 9 px off).
 """
 
 from __future__ import annotations
@@ -33,11 +37,18 @@ from numpy.typing import ArrayLike, NDArray
 from rovertrack.calib.base import CameraModel, FloatArray
 from rovertrack.calib.stereo import RectifiedPair, rectify_pair
 from rovertrack.errors import ShapeError
+from rovertrack.handoff.disparity import (
+    MIN_DISPARITY_SUPPORT,
+    disparity_support,
+    plane_disparity,
+)
 
 __all__ = [
+    "MIN_DISPARITY_SUPPORT",
     "StereoCloud",
     "StereoParams",
     "dense_stereo",
+    "disparity_support",
     "plane_disparity",
     "sgbm_disparity",
 ]
@@ -46,6 +57,8 @@ StereoStatus = Literal["ok", "failed"]
 
 # Rays of central models are evaluated this far out (metres) to find their original pixel.
 _FAR_M = 1e7
+# The neighbourhood of a target's disparity support, rectified pixels.
+_SUPPORT_RADIUS_PX = 6.0
 
 
 @dataclass(frozen=True)
@@ -191,6 +204,16 @@ class StereoCloud:
         return int(self.valid.sum())
 
     def point_at(self, pixel_left: ArrayLike, *, radius_px: float = 12.0) -> FloatArray:
+        """:meth:`target_point`'s point, whatever its neighbourhood says."""
+        return self.target_point(pixel_left, radius_px=radius_px, min_support=0.0)[0]
+
+    def target_point(
+        self,
+        pixel_left: ArrayLike,
+        *,
+        radius_px: float = 12.0,
+        min_support: float = MIN_DISPARITY_SUPPORT,
+    ) -> tuple[FloatArray, str]:
         """The cloud's 3D point under an original left pixel, from a local disparity plane.
 
         The disparities within ``radius_px`` (rectified pixels) of the pixel's rectified
@@ -200,93 +223,41 @@ class StereoCloud:
         triangulated target (its own 2 mm of range noise at 1.3 m) lands ~0.5 px off in a
         hazard camera ~1 m to the side.
 
+        Its disparity must agree with its neighbourhood: at least ``min_support`` of the valid
+        disparities within 6 px (:func:`disparity_support`).
+
         Returns
         -------
-        (3,) ndarray of float64, metres
+        point : (3,) ndarray of float64, metres
             NaN when fewer than 10 valid disparities lie within the radius.
+        reason : str
+            ``""``; ``"no_target_disparity"`` (the point is NaN); or
+            ``"target_disparity_inconsistent"`` (the point is given, but must not be trusted).
         """
         nan3 = np.full(3, np.nan)
         pair = self.pair
         if pair is None or not self.ok:
-            return nan3
+            return nan3, "no_target_disparity"
         q = np.asarray(pixel_left, dtype=np.float64).reshape(2)
         o, d = pair.original_left.unproject(q)
         with np.errstate(invalid="ignore"):
             r = np.asarray(pair.left.project(np.asarray(o) + _FAR_M * np.asarray(d)))
         if not np.all(np.isfinite(r)):
-            return nan3
+            return nan3, "no_target_disparity"
         u0, v0, _, _ = self.box
-        disp = plane_disparity(self.disparity, (r[0] - u0, r[1] - v0), radius_px=radius_px)
+        at = (r[0] - u0, r[1] - v0)
+        disp = plane_disparity(self.disparity, at, radius_px=radius_px)
         if not disp > 0:
-            return nan3
+            return nan3, "no_target_disparity"
+        support = disparity_support(self.disparity, at, radius_px=_SUPPORT_RADIUS_PX)
+        why = "" if support >= min_support else "target_disparity_inconsistent"
         cx, cy = pair.principal_point
         z = pair.focal_px * pair.baseline_m / disp
         x = (r[0] - cx) / pair.focal_px
         y = (r[1] - cy) / pair.focal_px
         T = pair.T_frame_from_rect
         out: FloatArray = T[:3, :3] @ np.array([x * z, y * z, z]) + T[:3, 3]
-        return out
-
-
-def plane_disparity(
-    disparity: NDArray[Any],
-    centre: ArrayLike,
-    *,
-    radius_px: float = 12.0,
-    min_count: int = 10,
-    jump_px: float = 2.0,
-) -> float:
-    """A disparity map's value at a sub-pixel position from a robust local plane.
-
-    The disparities within ``radius_px`` of ``centre`` = ``(u, v)`` that belong to the surface
-    under it (within ``jump_px`` of the median of the 3x3 pixels around it, then within
-    ``jump_px / 2`` of a first plane: a depth edge next to the target is left out) are fitted
-    by ``d = a + b du + c dv`` (least squares); ``a`` is returned.
-
-    Returns
-    -------
-    float
-        NaN when fewer than ``min_count`` disparities are left (or none around the centre).
-
-    Examples
-    --------
-    >>> v, u = np.mgrid[0:40, 0:50]
-    >>> d = 10.0 + 0.1 * u + 0.2 * v
-    >>> d[:, 25:] += 20.0  # a nearer surface right of the target
-    >>> round(plane_disparity(d, (20.5, 10.0)), 6)
-    14.05
-    """
-    D = np.asarray(disparity, dtype=np.float64)
-    c = np.asarray(centre, dtype=np.float64).reshape(2)
-    h, w = D.shape
-    rad = math.ceil(radius_px)
-    if not np.all(np.isfinite(c)):
-        return math.nan
-    a0, a1 = max(int(c[1]) - rad, 0), min(int(c[1]) + rad + 2, h)
-    b0, b1 = max(int(c[0]) - rad, 0), min(int(c[0]) + rad + 2, w)
-    if a0 >= a1 or b0 >= b1:
-        return math.nan
-    patch = D[a0:a1, b0:b1]
-    vv, uu = np.mgrid[a0:a1, b0:b1]
-    du, dv = uu - c[0], vv - c[1]
-    r2 = du * du + dv * dv
-    near = np.isfinite(patch) & (r2 <= 2.0)
-    if not near.any():
-        return math.nan
-    seed = float(np.median(patch[near]))
-    ok = np.isfinite(patch) & (r2 <= radius_px * radius_px)
-    ok &= np.abs(np.where(ok, patch, seed) - seed) <= jump_px
-    coef = np.array([seed, 0.0, 0.0])
-    for tol in (None, 0.5 * jump_px):
-        if tol is not None:
-            pred = coef[0] + coef[1] * du + coef[2] * dv
-            ok &= np.abs(np.where(ok, patch, pred) - pred) <= tol
-        n = int(ok.sum())
-        if n < min_count:
-            return math.nan
-        A = np.stack([np.ones(n), du[ok], dv[ok]], axis=1)
-        coef, *_ = np.linalg.lstsq(A, patch[ok], rcond=None)
-    return float(coef[0])
+        return out, why
 
 
 def _failed(reason: str, pair: RectifiedPair | None) -> StereoCloud:
@@ -333,8 +304,16 @@ def sgbm_disparity(
     speckle_window: int = 100,
     speckle_range_px: int = 2,
     stretch_percentiles: tuple[float, float] = (0.5, 99.5),
+    pad_left: int | None = None,
 ) -> NDArray[np.float32]:
     """Disparity ``u_left - u_right`` of rectified images by SGBM (3-way), NaN where invalid.
+
+    OpenCV leaves the first ``min_disparity + num_disparities`` columns without a disparity
+    (their right pixel may fall off the image for some disparity); both images are padded on
+    the left by ``pad_left`` black columns, cut off again afterwards, so those columns get one
+    wherever their match lies inside the right image (on Middlebury Aloe, the leftmost 224
+    columns had none); the pixels whose match is off the right image get a wrong one then,
+    which a left-right check against the mirrored pair's disparities removes.
 
     Parameters
     ----------
@@ -346,6 +325,9 @@ def sgbm_disparity(
         See :class:`StereoParams`.
     stretch_percentiles : (float, float)
         Percentiles of the left image mapped to 0 and 255 for SGBM's 8-bit input.
+    pad_left : int, optional
+        Columns of padding; default ``min_disparity + num_disparities`` (0: none, for a
+        caller whose images already hold that many columns left of what it needs).
 
     Returns
     -------
@@ -367,6 +349,8 @@ def sgbm_disparity(
     >>> d = sgbm_disparity(left, right, min_disparity=0, num_disparities=32)
     >>> float(np.nanmedian(d[:, 40:]))
     12.0
+    >>> float(np.nanmedian(d[:, 12:32]))  # the padded border: its matches are in the image
+    12.0
     """
     import cv2
 
@@ -380,6 +364,12 @@ def sgbm_disparity(
         msg = f"num_disparities: expected a positive multiple of 16, got {num_disparities}"
         raise ValueError(msg)
     la, lb = _to_uint8(a.astype(np.float32), b.astype(np.float32), stretch_percentiles)
+    pad = int(min_disparity) + int(num_disparities) if pad_left is None else int(pad_left)
+    if pad < 0:
+        msg = f"pad_left: expected a number of columns >= 0, got {pad_left}"
+        raise ValueError(msg)
+    if pad:
+        la, lb = (np.pad(x, ((0, 0), (pad, 0))) for x in (la, lb))
     sg = cv2.StereoSGBM.create(
         minDisparity=int(min_disparity),
         numDisparities=int(num_disparities),
@@ -392,11 +382,57 @@ def sgbm_disparity(
         speckleRange=int(speckle_range_px),
         mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
     )
-    raw = np.asarray(sg.compute(la, lb), dtype=np.int16)
+    raw = np.asarray(sg.compute(la, lb), dtype=np.int16)[:, pad:]
     d = raw.astype(np.float32) / 16.0
     invalid = raw < 16 * int(min_disparity)
     d[invalid] = np.nan
+    if pad:
+        la, lb = la[:, pad:], lb[:, pad:]
+        reach = int(min_disparity) + int(num_disparities)
+        _check_border(d, sg, la, lb, int(min_disparity), reach, pad, lr_max_diff_px)
     return d
+
+
+def _check_border(
+    d: NDArray[np.float32],
+    sg: Any,
+    la: NDArray[np.uint8],
+    lb: NDArray[np.uint8],
+    min_disparity: int,
+    reach: int,
+    pad: int,
+    lr_max_diff_px: int,
+) -> None:
+    """Left-right check of the columns only the padding gave a disparity (in place).
+
+    A left pixel whose true match lies off the right image (left of its first column) still
+    gets a disparity once padded, a wrong one inside the image; OpenCV's own left-right check
+    does not reject it. The right image's disparities of the first ``reach`` columns, from
+    SGBM on the mirrored pair (the right image as reference), must give it back within
+    ``max(lr_max_diff_px, 1)`` px, else it is invalid.
+    """
+    h, w = d.shape
+    first = max(reach - pad, 0)
+    last = min(reach, w)
+    if first >= last:
+        return
+    n = min(w, 2 * reach)
+    raw = np.asarray(sg.compute(lb[:, :n][:, ::-1].copy(), la[:, :n][:, ::-1].copy()))
+    d_right = (raw.astype(np.float32) / 16.0)[:, ::-1]
+    d_right[raw[:, ::-1] < 16 * min_disparity] = np.nan
+    if n - reach < reach:  # right columns without a disparity of their own
+        d_right[:, max(n - reach, 0) :] = np.nan
+    block = d[:, first:last]
+    u = np.arange(first, last, dtype=np.float64)[None, :]
+    with np.errstate(invalid="ignore"):
+        x_r = np.rint(u - block)
+    ok = np.isfinite(x_r) & (x_r >= 0) & (x_r < n)
+    rows = np.broadcast_to(np.arange(h)[:, None], block.shape)
+    back = np.full(block.shape, np.nan, np.float32)
+    back[ok] = d_right[rows[ok], x_r[ok].astype(np.int64)]
+    tol = max(int(lr_max_diff_px), 1)
+    with np.errstate(invalid="ignore"):
+        block[~(np.abs(back - block) <= tol)] = np.nan
 
 
 def _rect_box(
@@ -546,6 +582,7 @@ def dense_stereo(
         speckle_window=s["speckle_window"],
         speckle_range_px=p.speckle_range_px,
         stretch_percentiles=p.stretch_percentiles,
+        pad_left=max(d_hi - (u0 - wide[0]), 0),  # the image's own columns where it has them
     )
     k = u0 - wide[0]
     disp = disp[:, k:]

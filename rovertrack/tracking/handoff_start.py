@@ -8,8 +8,9 @@ matches its image (:func:`rovertrack.handoff.core.image_handoff`, the paper's se
    per run, :func:`mast_cloud`) is moved into the body image's rover frame by the estimated
    motion (identity at the handoff stop itself);
 2. the target is the cloud's own point under the tracked mast pixel
-   (:meth:`~rovertrack.handoff.stereo.StereoCloud.point_at`), so that it and its texture are
-   placed by the same disparities;
+   (:meth:`~rovertrack.handoff.stereo.StereoCloud.target_point`), so that it and its texture
+   are placed by the same disparities (when its neighbourhood does not share its disparity,
+   the start is a fallback with ``target_disparity_inconsistent``);
 3. the synthetic image is matched against the body image (masked NCC then masked affine LK)
    in the window of the prediction (``run.predict``) widened by the extrinsic calibration's
    uncertainty (:func:`rovertrack.handoff.geometric.with_calibration`).
@@ -145,7 +146,16 @@ def start_body_tracker(
         )
         return _finish(run, tracker, cap, pred, res, image, t0)
     T_now_from_src = invert(cap.T_world_from_rover_est) @ src.T_world_from_rover_est
-    X_src = cloud.point_at(run.target.pixel)
+    X_src, why = cloud.target_point(run.target.pixel)
+    if why == "target_disparity_inconsistent":  # it would misplace the synthetic view's target
+        res = TrackResult.create(
+            status="fallback",
+            reason=f"{START_REASON}+{why}",
+            pixel=np.asarray(pred.pixel),
+            timings_ms=timings,
+            **base,
+        )
+        return _finish(run, tracker, cap, pred, res, image, t0)
     if not np.all(np.isfinite(X_src)):
         X_src = apply(invert(src.T_world_from_rover_est), run.target.point_world)
     pts = move_points(T_now_from_src, cloud.points[cloud.valid])

@@ -3,9 +3,11 @@
 The left image is the "mast" view, the right the "body" view (a rectified pinhole pair: the
 right pixel of left pixel (u, v) is (u - d, v)). From the left image and a disparity map (the
 ground truth, and ours from SGBM) the left image is rendered into the right camera
-(rovertrack/handoff/reproject.py) and 50 random textured targets are matched into the real
-right image (rovertrack/handoff/match.py); at least 95 % must land within 1 px of the
-ground-truth correspondence.
+(rovertrack/handoff/reproject.py) and 100 random textured targets drawn over the whole image
+are matched into the real right image (rovertrack/handoff/match.py, the handoff's matching
+defaults); at least 95 % must land within 1 px of the ground-truth correspondence, and a target
+whose disparity disagrees with its neighbourhood (rovertrack.handoff.stereo.disparity_support)
+is not reported.
 """
 
 from __future__ import annotations
@@ -19,11 +21,16 @@ from numpy.typing import NDArray
 from rovertrack.calib.cahv import CAHV
 from rovertrack.handoff.match import MatchParams, match_synthetic
 from rovertrack.handoff.reproject import Rendering, render_points
-from rovertrack.handoff.stereo import plane_disparity, sgbm_disparity
+from rovertrack.handoff.stereo import (
+    MIN_DISPARITY_SUPPORT,
+    disparity_support,
+    plane_disparity,
+    sgbm_disparity,
+)
 
 F_PX, B_M = 1000.0, 0.1  # any rectified pinhole pair: only f B / d enters
-N_TARGETS = 50
-PARAMS = MatchParams(ncc_template_half_px=15, lk_template_half_px=10, lk_levels=1)
+N_TARGETS = 100
+PARAMS = MatchParams()  # the handoff's own: 24 px NCC and 16 px LK half sizes, 2 levels
 
 
 @lru_cache(maxsize=1)
@@ -69,7 +76,10 @@ def _targets(seed: int) -> NDArray[np.int64]:
 
     A target is a point of a surface: the ground truth is defined and within 1.5 px of its
     value over the 11x11 pixels around it (not a depth edge's mixed pixel or a thin
-    structure, where the ground truth itself is a guess between two surfaces).
+    structure, where the ground truth itself is a guess between two surfaces). It must be
+    the visible surface at its right pixel: its distance from the right camera's centre is
+    the rendering's there (``Rendering.depth`` is a distance, not z: compared with z, only
+    targets within ~8 deg of the axis qualified).
     """
     import cv2
 
@@ -78,6 +88,8 @@ def _targets(seed: int) -> NDArray[np.int64]:
     mean = cv2.blur(left, (15, 15))
     std = np.sqrt(np.maximum(cv2.blur(left * left, (15, 15)) - mean * mean, 0.0))
     truth = _render(left, gt)
+    points = _points(gt).reshape(h, w, 3)
+    right_centre = np.array([B_M, 0.0, 0.0])
     rng = np.random.default_rng(seed)
     out: list[tuple[int, int]] = []
     m = 32
@@ -90,8 +102,8 @@ def _targets(seed: int) -> NDArray[np.int64]:
         if not (np.all(np.isfinite(around)) and np.all(np.abs(around - d) < 1.5)):
             continue
         ur = round(u - d)
-        z = F_PX * B_M / d  # the target must be the visible surface at its right pixel
-        if not (truth.mask[v, ur] and abs(truth.depth[v, ur] - z) < 0.01 * z):
+        dist = float(np.linalg.norm(points[v, u] - right_centre))
+        if not (truth.mask[v, ur] and abs(truth.depth[v, ur] - dist) < 0.01 * dist):
             continue
         out.append((u, v))
     return np.array(out, dtype=np.int64)
@@ -111,8 +123,10 @@ def test_targets_are_handed_off_within_a_pixel(source: str) -> None:
     disp = _disparity(source)
     syn = _render(left, disp)
     rng = np.random.default_rng(7)
-    errors = []
-    for u, v in _targets(seed=6):
+    errors, flagged = [], []
+    targets = _targets(seed=6)
+    assert targets[:, 0].min() < 0.15 * left.shape[1] and targets[:, 0].max() > 0.85 * left.shape[1]
+    for u, v in targets:
         d_target = plane_disparity(disp, (u, v), radius_px=6.0)
         if not np.isfinite(d_target):
             errors.append(np.inf)
@@ -122,10 +136,19 @@ def test_targets_are_handed_off_within_a_pixel(source: str) -> None:
         m = match_synthetic(syn.image, syn.mask, target_syn, right, prior, (10.0, 10.0),
                             params=PARAMS)  # fmt: skip
         truth = np.array([u - float(gt[v, u]), v], dtype=np.float64)
-        errors.append(float(np.hypot(*(m.pixel - truth))) if m.ok else np.inf)
-    err = np.asarray(errors)
-    within = float(np.mean(err < 1.0))
-    assert within >= 0.95, (source, within, np.sort(err)[-5:])  # px
+        err = float(np.hypot(*(m.pixel - truth))) if m.ok else np.inf
+        if disparity_support(disp, (u, v)) < MIN_DISPARITY_SUPPORT:  # not reported
+            flagged.append((err, abs(d_target - float(gt[v, u]))))
+            err = np.inf
+        errors.append(err)
+    errs = np.asarray(errors)
+    within = float(np.mean(errs < 1.0))
+    assert within >= 0.95, (source, within, np.sort(errs)[-5:])  # px
+    assert np.all((errs < 5.0) | np.isinf(errs)), np.sort(errs)[-5:]  # none reported 5 px off
+    if source == "truth":
+        assert not flagged  # the true disparities agree with their neighbourhoods
+    else:  # SGBM's edge-fattened target: its disparity 8.7 px off, its answer 8.5 px off
+        assert 1 <= len(flagged) <= 2 and all(d > 2.0 for _, d in flagged), flagged
 
 
 def test_sgbm_disparity_is_close_to_the_ground_truth() -> None:

@@ -8,7 +8,13 @@ import pytest
 
 from rovertrack.datasets import Traverse
 from rovertrack.errors import ShapeError
-from rovertrack.handoff.stereo import StereoParams, dense_stereo, plane_disparity, sgbm_disparity
+from rovertrack.handoff.stereo import (
+    StereoParams,
+    dense_stereo,
+    disparity_support,
+    plane_disparity,
+    sgbm_disparity,
+)
 
 
 def _mast(tr: Traverse, stop: int) -> tuple:
@@ -76,6 +82,7 @@ def test_flat_images_give_all_invalid_disparity(small: Traverse, handoff_stop: i
     cloud = dense_stereo(flat, flat, ml, mr, centre=np.array([128.0, 128.0]))
     assert (cloud.status, cloud.reason, cloud.n_valid) == ("failed", "all_invalid_disparity", 0)
     assert np.isnan(cloud.point_at([128.0, 128.0])).all()
+    assert cloud.target_point([128.0, 128.0])[1] == "no_target_disparity"
 
 
 def test_bad_inputs_are_named(small: Traverse, handoff_stop: int) -> None:
@@ -98,3 +105,35 @@ def test_plane_disparity_without_data_is_nan() -> None:
     assert np.isnan(plane_disparity(d, (10.0, 10.0)))
     d[9:12, 9:12] = 5.0  # too few samples
     assert np.isnan(plane_disparity(d, (10.0, 10.0)))
+
+
+def test_sgbm_pads_its_left_border() -> None:
+    """Without padding OpenCV leaves the first min + num columns without a disparity; padded,
+    the columns whose match is in the right image get it (12.25 px), and those whose match is
+    off the right image (the first 12) are refused by the left-right check, not guessed."""
+    right = _texture(1, (96, 200))
+    d_true = 12.25
+    M = np.array([[1.0, 0.0, d_true], [0.0, 1.0, 0.0]])
+    left = cv2.warpAffine(right, M, (200, 96), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_WRAP)
+    plain = sgbm_disparity(left, right, min_disparity=0, num_disparities=32, pad_left=0)
+    assert np.isnan(plain[:, :32]).all()
+    d = sgbm_disparity(left, right, min_disparity=0, num_disparities=32)
+    border = d[8:-8, 16:32]  # matches 4 to 20 px into the right image
+    assert np.isfinite(border).mean() > 0.9
+    assert np.nanmax(np.abs(border - d_true)) < 0.5  # px
+    off = d[8:-8, :11]  # their matches are off the right image (u - 12.25 < 0)
+    assert np.isfinite(off).mean() < 0.05
+    with pytest.raises(ValueError, match="pad_left"):
+        sgbm_disparity(left, right, min_disparity=0, num_disparities=32, pad_left=-1)
+
+
+def test_disparity_support_flags_a_fattened_target() -> None:
+    """A target on a slanted plane (disparity 20 + 0.1 u) has its whole neighbourhood; one
+    where a nearer surface's disparity (30) was spread over its upper half has half of it."""
+    _, u = np.mgrid[0:40, 0:40].astype(float)
+    d = 20.0 + 0.1 * u
+    assert disparity_support(d, (20.0, 20.0)) == 1.0
+    d[:21, :] = 30.0
+    assert 0.4 < disparity_support(d, (20.0, 20.0)) < 0.8
+    d[10:30, 10:30] = np.nan  # no disparity at the target: nothing to judge
+    assert np.isnan(disparity_support(d, (20.0, 20.0)))
