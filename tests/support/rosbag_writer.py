@@ -28,6 +28,7 @@ from rovertrack.datasets.importers.rosbag_msgs import (
 from rovertrack.geometry import FixedEdge, make_T, q_wxyz_from_R, q_xyzw_from_q_wxyz
 
 Ros = Literal["ros1", "ros2"]
+Storage = Literal["sqlite3", "mcap"]
 NS = 1_000_000_000
 POSE, TRUTH, JOINTS = "/odom", "/ground_truth", "/joint_states"
 JOINT_NAMES = {"pan": "mast_pan_joint", "tilt": "mast_tilt_joint"}
@@ -42,6 +43,48 @@ class Event:
     msgtype: str
     t_ns: int
     msg: Any
+
+
+def opencv_rig(rig: Any) -> Any:
+    """The simulator's rig with OpenCV models that CameraInfo holds: plumb_bob mast cameras
+    (the Navcam's field of view, an off-centre principal point, radial and tangential terms)
+    and equidistant (Kannala-Brandt) hazard cameras of the hazcam's 124 degrees."""
+    from rovertrack.calib import FisheyeModel, PinholeModel
+    from rovertrack.calib.rig import Rig
+
+    cams: dict[str, Any] = {}
+    for name, m in rig.cameras.items():
+        w, h = m.image_size
+        if name.startswith("mast"):
+            f = (w / 2.0) / np.tan(np.radians(45.0) / 2.0)
+            cams[name] = PinholeModel(
+                f, f, (w - 1) / 2 + 0.7, (h - 1) / 2 - 0.4, width=w, height=h, frame=m.frame,
+                distortion=(-0.05, 0.01, 1e-4, -2e-4, 0.0),
+            )  # fmt: skip
+        else:
+            f = (w / 2.0) / np.radians(62.0)
+            cams[name] = FisheyeModel(
+                f, f, (w - 1) / 2 - 0.3, (h - 1) / 2 + 0.2, width=w, height=h, frame=m.frame,
+                distortion=(0.01, -0.002, 0.0, 0.0),
+            )  # fmt: skip
+    return Rig(
+        rig.graph, cams, base_frame=rig.base_frame, pan_joint=rig.pan_joint,
+        tilt_joint=rig.tilt_joint, stereo_pairs=rig.stereo_pairs, arm_base=rig.arm_base,
+    )  # fmt: skip
+
+
+def simulate_opencv(out: Path, overrides: tuple[str, ...] = ()) -> Path:
+    """The "small" preset simulated into ``out`` with :func:`opencv_rig`'s cameras."""
+    import pytest
+
+    import rovertrack.sim.scenario as scenario
+    from rovertrack.sim.config import load_config
+
+    rig_for = scenario._rig_for
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(scenario, "_rig_for", lambda cfg: opencv_rig(rig_for(cfg)))
+        scenario.simulate(load_config("small", overrides=overrides), out)
+    return out
 
 
 def typestore(ros: Ros) -> Any:
@@ -231,9 +274,7 @@ def _poses(caps: list[Any], mk: _Msgs, ros: Ros, ticks: list[int]) -> list[Event
     return out
 
 
-def write_bag(
-    events: list[Event], path: Path, ros: Ros, *, storage: Literal["sqlite3", "mcap"] = "sqlite3"
-) -> Path:
+def write_bag(events: list[Event], path: Path, ros: Ros, *, storage: Storage = "sqlite3") -> Path:
     """Write events to a ROS 1 ``.bag`` file or a ROS 2 bag folder; return its path."""
     ts = typestore(ros)
     if ros == "ros1":
