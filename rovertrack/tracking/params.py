@@ -30,19 +30,10 @@ LK_COMBINE = ("median", "largest")
 class TrackerParams:
     """Tunable parameters of :class:`~rovertrack.tracking.tracker.Tracker` and the runner.
 
-    Pixel sizes are level-0 (full resolution) pixels unless the name says otherwise.
-
-    The Lucas-Kanade defaults were measured on four simulated demo traverses (seeds 0-3:
-    1024x1024 mast images, a 10 m approach in 0.5 m steps; error of each mast image against
-    its true target pixel): ``lk_levels=2``, sizes ``(6, 8, 10)``, ``lk_step_limit_px=2``,
-    ``reanchor_scale=1.25`` tracked 69 of 74 images (3 fallback, 2 lost) with a median error
-    of 0.23 px, max 3.1 px, none over 5 px unflagged; the first guess (``lk_levels=3``, sizes
-    ``(10, 15, 20)``, a 1 px step limit, re-anchoring at 1.5) tracked 20 of 74 with a median
-    of 2 px and 2 unflagged errors over 5 px. Larger templates take in the ground around a
-    small rock, whose parallax biases the warp; a third level's template (at least 9x9 at that
-    level) covers more of it still; and a 1 px limit on the displacement of the template's
-    corners is exceeded by the 5-10 % scale error of the range-ratio prediction alone. Coarse
-    256x256 or 512x512 images need smaller templates (the tests use 4-6 px, one level).
+    Pixel sizes are level-0 (full resolution) pixels unless the name says otherwise. The
+    defaults suit 1024x1024 mast images (coarse 256x256 or 512x512 images need smaller
+    templates: the tests use 4-6 px, one level). How each default was chosen, on which
+    traverses (all of them tuning set): docs/decisions.md (e.g. #lk-defaults).
 
     Attributes
     ----------
@@ -72,17 +63,8 @@ class TrackerParams:
         ``n_sigma`` of the distance's standard deviation, from the previous 3D target.
     reanchor_scale : float, (1, 10]
         New templates are cut from the current image when a singular value of the warp's
-        linear part leaves ``[1 / reanchor_scale, reanchor_scale]``. A trade of speed for
-        accuracy: 1.15 with a 15x15 fine template (``lk_fine_half_px=7``) re-anchors at 65 %
-        of the updates, and each re-anchor cuts templates (~1 ms) and measures its relief
-        (~2.5 ms), so the median update is a re-anchor's: 6.2 ms one job at a time (11.3 ms
-        before the relief fits were compiled; 3.0 ms with the defaults), over the 5 ms
-        target. In return, on the benchmark's 11 traverses under five draws of the sensor
-        noise each (``bench/bench_noise_draws.py``) the last mast image was under 1 px on 48
-        of 55 runs (38 with the defaults), median 0.51 px (0.69), body 0.46 px (0.55); on the
-        18 held-out and more-seeds traverses under two draws, 24 of 36 (17), median 0.65 px
-        (1.10), body 0.47 px (0.84), unflagged failures 0 (2). On the benchmark's own draw
-        its last mast images' median was 0.70 px (0.50).
+        linear part leaves ``[1 / reanchor_scale, reanchor_scale]``. Smaller is more accurate
+        and slower (docs/decisions.md#reanchor-scale).
     reanchor_zncc_drop : float, [0, 2]
         ... or when a tracked image's refined zero-mean NCC has dropped by more than this
         below that of the first image matched against the same templates (the target's
@@ -94,12 +76,8 @@ class TrackerParams:
         Re-anchor rule 5 (:mod:`rovertrack.tracking.tracker`): a poor match (its ZNCC under
         ``reanchor_min_zncc`` and ``reanchor_zncc_drop`` below its templates' first) is
         tried again from templates cut at the last tracked image; the retry's answer replaces
-        the first when it matches better and lies farther than this from it (level-0 px). On
-        the benchmark's 11 traverses under 5 draws of the sensor noise and the 18 held-out and
-        more-seeds ones under 2 (91 runs), the two answers of the 14 poor matches agreed within
-        0.1 px (11) or differed by 0.9-1.3 px (3), where the first was the one in error (0.9-1.3
-        px off, the retry 0.1-0.2 px); the first, kept when they agree, keeps the chain the
-        other rules make (the 55 benchmark runs are unchanged).
+        the first when it matches better and lies farther than this from it (level-0 px;
+        docs/decisions.md#reanchor-rules).
     reanchor_min_ncc : float, [-1, 1]
         When the coarse NCC's peak falls below this, that template alone is re-cut from the
         current image (its context changes first).
@@ -124,15 +102,10 @@ class TrackerParams:
         shading a moving sun changes across a rock; 0 matches the raw intensities.
     normalize_floor : float, (0, 1]
         Lowest local standard deviation the normalisation divides by (image units).
-        The default sigma 6 px (8 px before the fine stage) kept the moving-sun traverse of
-        the benchmark tracked with the fine stage, whose small template the shadows reach
-        first; 7 px lost it, 4-5 px lost low-texture traverses at long range.
     lk_fine_half_px : int, 0 or [2, 64]
         Half size of the fine stage's template (:mod:`rovertrack.tracking.fine`: level 0,
-        translation only, after the large templates); 0 turns the stage off. On the
-        benchmark's 11 traverses, 6 px (13x13) took the mast median error from 0.33 to 0.14 px
-        and the last mast images' from 1.6 to 0.8 px (median); 4-5 px left more relief bias
-        unmeasured, 8-10 px brought unflagged failures back.
+        translation only, after the large templates); 0 turns the stage off
+        (docs/decisions.md#fine-stage).
     lk_fine_step_px : float, (0, 10]
         The fine stage's step limit (corner displacement, level-0 pixels): beyond it the
         large templates' answer is kept.
@@ -146,9 +119,8 @@ class TrackerParams:
         The fine stage's answer is the mean of its forward match (the anchor's patch in the
         new image) and its backward one (the new image's patch, at the forward answer,
         matched into the anchor image), whose errors from the two images' different
-        resolution and view partly cancel (:func:`~rovertrack.tracking.fine.refine`). On the
-        benchmark it took the last mast images from 0.84 to 0.69 px median (9 of 11 under
-        1 px, from 8) and the held-out ones from 1.46 to 1.20 px.
+        resolution and view partly cancel (:func:`~rovertrack.tracking.fine.refine`;
+        docs/decisions.md#fine-symmetric).
     relief_correction_max_range_m : float, [0, 100]
         Designation-camera images this close to the target (metres; 0: never) get the
         runner's relief correction (:mod:`rovertrack.tracking.relief_correction`): the
@@ -159,16 +131,8 @@ class TrackerParams:
         that is tracked and verified, the runner measures the surface around the target
         with that image's dense stereo and tracks again from the designation with it as the
         relief of every earlier template (:mod:`rovertrack.tracking.near_relief`), going on
-        with that tracker (reason ``relief_rerun``). Far templates' own stereo resolves no
-        relief; near 2 m the mast pair resolves the millimetres that a grazing designation
-        turns into pixels at the end (seed07: 3.33 -> 0.23 px). With the relief correction
-        after it (which still sums every link: near-only it gave 31 of 55), the last mast
-        image of the benchmark's 55 noise draws is under 1 px on 48 (38 without the rerun,
-        39 with the rerun alone, 36 with neither), of the held-out 54 on 31 (25); from
-        designations 2 px around the targets on 63 of 99 (66) and 85 of 162 (81). 1.8 and
-        2.3 m gave 40 and 41 of 55 (which image is the near one); seed22 (more seeds) goes
-        from 0.22 to 2.63 px: its rerun leaves 0.3 mm, and the correction then adds the
-        3-4 mm its first-order sum gives the far links, which the rerun had taken out.
+        with that tracker (reason ``relief_rerun``): far templates' own stereo resolves no
+        relief, the near pair resolves millimetres (docs/decisions.md#relief-rerun).
     lk_robust : float, [0, 100]
         Tukey's biweight constant (times the residuals' robust scale) of the large templates'
         affine Lucas-Kanade steps, 0 for least squares
@@ -177,60 +141,18 @@ class TrackerParams:
         lose their weight.
     lk_fine_robust : float, [0, 100]
         The same for the fine stage's translation-only match (forward and backward), where
-        the biweight does what it is for (:mod:`rovertrack.tracking.lk`). Measured over 261
-        runs tracked from the designated pixels and from 8 pixels 2 px around each
-        (``bench/bench_nearby_designations.py``, both groups), last mast image under 1 px /
-        unflagged failures, against both at 0 (138 runs; 52 images in 13 runs):
-
-        * the fine stage's at 4.685 (the default): 143; 38 images in 10 runs (the benchmark's
-          99 runs 66 under 1 px, from 62, still with no unflagged failure; the held-out 162,
-          77 from 76);
-        * both at 4.685: 149; 26 images in 8 runs (held-out 83, 22 images in 7 runs), but 4
-          unflagged images in one of the benchmark's 99 runs, where there were none, and the
-          median update took 6.3 ms (the fine stage's alone: 2.7 ms in the next run on the
-          same machine; the large templates are three, 13x13 to 21x21, and each step sums its
-          weighted normal equations three times), over the 5 ms target;
-        * the large templates' at 6, the fine stage's at 4.685: 143; 29 images in 9 runs.
-
-        Under other draws of the sensor noise (``bench/bench_noise_draws.py``, the benchmark's
-        11 traverses x 5 and the 18 others x 3, 109 runs, same machine) the fine stage's at
-        4.685 did a little worse: 63 under 1 px against 65, one unflagged image (none), 96
-        flagged failures on the 54 held-out runs against 81. Over all 370 runs: 206 under 1 px
-        against 203, 39 unflagged images against 52. The held-out traverses were looked at for
-        this choice.
-
-        Since then each step is weighted from the previous step's residuals (one weighted
-        solution a step, about half the old cost: :mod:`rovertrack.tracking.lk`). Same
-        machine, same runs: the fine stage's at 4.685 (the default) 66 of 99 and 79 of 162
-        under 1 px (66 and 77 with the old weighting), 37 unflagged images in 9 runs (38 in
-        10); both at 4.685: 66 and 80, 23 unflagged images in 8 runs, of which 8 images in
-        one benchmark run (seed03 from a designation 2 px off, 1.3 -> 16.2 px at the last
-        mast image), where the default has none: still not the default. With the verified
-        low NCC peaks (``ncc_verify_min_score``) as well, against the default: the large
-        templates' at 4.685, 66 and 82 under 1 px, unflagged 8 images in 1 run and 15 in 7
-        (0; 44 in 10), a held-out sun03 run from 0.2 to 231 px; at 8, 66 and 80, unflagged 0
-        and 31 images in 7 runs, but under the noise draws (``bench_noise_draws.py --set``)
-        37 of 55 and 26 of 54 under 1 px (38, 25) with 12 unflagged images against 1 and 73
-        flagged failures against 59. Mixed every time: it stays off.
+        the biweight does what it is for (:mod:`rovertrack.tracking.lk`). On by default, the
+        large templates' off: docs/decisions.md#lk-robust.
     ncc_verify_min_score : float, (-1, 1)
         A coarse NCC peak under ``ncc_min_score`` but at least this (and unambiguous) is
         refined all the same, and kept only when the refinement verifies it: Lucas-Kanade
         ends "ok" with a ZNCC of at least ``ncc_verify_min_zncc`` (reason
         ``low_ncc_verified``; the runner's 3D check follows as for every answer); otherwise
         the image is lost (``ncc_below_threshold``), never a fallback at that peak. At or
-        above ``ncc_min_score`` the rule is off. Why: the coarse template's context (its 49x49
-        pixels) is what a moving sun changes first; on the held-out sun02 its peak fell to
-        0.59 at frame 9, which the refinement found 0.15 px from the truth with a ZNCC
-        of 0.95, and with that image lost the templates aged until nothing matched them again
-        (lost from there to the end of the approach, then fallbacks up to 290 px off). On the
-        nearby-designation runs (``bench/bench_nearby_designations.py``) the benchmark's 99
-        are unchanged and on the held-out 162, 6 change, none for the worse (81 under 1 px
-        against 79); but one of them, a chain already drifting (3 px at frame 9), was lost
-        from frame 11 and now drifts on to 21 px, 7 images over 5 px reported
-        tracked (44 unflagged images in 10 runs against 37 in 9).
+        above ``ncc_min_score`` the rule is off. A moving sun changes the coarse template's
+        context first (docs/decisions.md#ncc-verify).
     ncc_verify_min_zncc : float, [-1, 1]
-        The refined ZNCC that verifies a peak under ``ncc_min_score``. The moving sun's poor
-        but right matches are at 0.79-0.83 and its verified peak at 0.95.
+        The refined ZNCC that verifies a peak under ``ncc_min_score``.
     """
 
     ncc_level: int = 2

@@ -1,179 +1,25 @@
 """The rovertrack tracker: one target in one camera stream (the paper's section 3).
 
-:class:`Tracker` is pure arrays in, :class:`~rovertrack.tracking.result.TrackResult` out. It is
-started once on the designation image (:meth:`Tracker.start`), which cuts the ORIGINAL templates,
-and then, for every new image and the prediction of the target's pixel there
-(:meth:`Tracker.update`):
+:class:`Tracker` is pure arrays in, :class:`~rovertrack.tracking.result.TrackResult` out.
+:meth:`Tracker.start` cuts the ORIGINAL templates on the designation image; :meth:`Tracker.update`
+takes a new image and the prediction of the target's pixel there and runs: the search window
+(the prediction's ``n_sigma`` box, clamped); the coarse masked NCC of the large template at
+``ncc_level``, resampled through the current affine estimate; pyramidal affine Lucas-Kanade of
+each ``lk_template_half_px`` size against its original template, combined (``lk_combine``); the
+fine stage (:mod:`rovertrack.tracking.fine`). Status: LK ok -> ``"tracked"``; NCC only ->
+``"fallback"`` (NCC pixel, LK's reason); NCC failed -> ``"lost"``; a low NCC peak is kept only
+when LK verifies it (``low_ncc_verified``). Saturated or masked pixels are invalid in both stages.
 
-1. **window**: the box around the prediction's ``n_sigma`` ellipse
-   (:meth:`~rovertrack.pointing.Prediction.search_half_size`), each half size clamped to
-   ``[min_search_half_px, max_search_half_px]``;
-2. **coarse search**: the large template (rock and context, ``ncc_template_half_px``), resampled
-   from the anchor image through the current affine estimate (so it has the target's present
-   scale and shear), is searched by masked NCC at pyramid level ``ncc_level`` over the window
-   (when it fails and the relief under the fine template gives another linear map, again
-   through that one);
-3. **refinement**: pyramidal inverse-compositional affine Lucas-Kanade
-   (:func:`~rovertrack.tracking.lk.track_affine`) from the NCC answer, once per template size of
-   ``lk_template_half_px``, each against its ORIGINAL template, with the per-level step limit;
-   the sizes that end "ok" are combined (``lk_combine``: their median, the default, or the
-   largest size). A size whose coarse level only was step-limited (discarded, as the paper
-   says, the next level going on from the kept warp) and whose level 0 then converged with a
-   ZNCC of at least ``reanchor_min_zncc`` counts as ok. When no size is ok and the relief
-   under the fine template gives another linear map, they are tried again from it;
-3b. **fine stage** (:mod:`rovertrack.tracking.fine`): one small template
-   (``lk_fine_half_px``, level 0, translation only, each pixel matched where its own 3D
-   point projects when the runner gives the view's geometry) refines the combined answer;
-   it removes most of the bias the patch's relief gives the large templates (below); with
-   ``lk_fine_symmetric`` its answer averages that match and the backward one (the new image's
-   patch matched into the anchor image);
-4. **status**: LK ok -> ``"tracked"``; LK failed but NCC ok -> ``"fallback"`` with the NCC pixel
-   and LK's reason; NCC failed -> ``"lost"`` with NCC's reason. A coarse peak under
-   ``ncc_min_score`` but at least ``ncc_verify_min_score`` is refined all the same and kept
-   (``"tracked"``, reason ``"low_ncc_verified"``) only when Lucas-Kanade verifies it, its ZNCC
-   at least ``ncc_verify_min_zncc``; otherwise the image is ``"lost"``
-   (``ncc_below_threshold``), never a fallback at that peak. This is how a target whose context
-   a moving sun has changed is re-acquired (:class:`TrackerParams`, ``ncc_verify_min_score``).
-
-Saturated pixels (``>= saturation``) and pixels outside a caller's mask are invalid in both the
-NCC and the LK stage; where one is invalid in one image only within the templates' reach, both
-images are normalised again over the pixels valid in both before Lucas-Kanade
-(:func:`~rovertrack.tracking.templates.consistent`; half a template saturated in the new image
-moved the answer 0.01-0.11 px without it, 0.001-0.032 px with it). The 3D check with the stereo
-partner needs the cameras, so it is the runner's
-(:func:`rovertrack.tracking.run.track_traverse`), which undoes a rejected update with
-:meth:`Tracker.reject_last`.
-
-Template policy
----------------
-The templates are never replaced from frame to frame: the warp of the original template is
-updated, which is what keeps the tracker from drifting. The predicted change of the target's
-image since the previous image multiplies the warp's linear part before the search, so a
-predicted approach does not cost the step limit: ``expected_warp`` (the runner's
-:func:`~rovertrack.tracking.warp_prediction.predict_warp`: scale, the roll of a pointed camera
-about the line of sight, 5-17 deg between the last stops of the simulated approaches, and
-foreshortening) or else ``expected_scale`` (the ratio of the ranges).
-
-**Re-anchor rules**, applied after a tracked image only:
-
-1. *scale*: when a singular value of the warp's linear part leaves
-   ``[1 / reanchor_scale, reanchor_scale]`` (the target is then seen at more than
-   ``reanchor_scale`` times, or less than its inverse, the size of the templates, and the next
-   step's change on top of it would exceed what the step limit lets Lucas-Kanade absorb), or
-2. *appearance*: when the refined match's zero-mean NCC has dropped by more than
-   ``reanchor_zncc_drop`` below that of the first image matched against these templates, or is
-   below ``reanchor_min_zncc`` (the target no longer looks like its templates: a moving sun
-   moves the shadows). The drop is relative because a distant, low-contrast target matches
-   its own templates at a ZNCC of only ~0.87-0.93 (image noise): an absolute bound near 1
-   re-cut them at every image there, and each re-cut keeps that image's error (seed 10 of the
-   benchmark walked 5 px off by the end that way, reported as tracked),
-
-new templates are cut from the current image at the tracked pixel, the warp restarts at
-identity and the result's reason carries ``"reanchored"``. 3. When only the coarse NCC's peak
-falls below ``reanchor_min_ncc`` (its large template takes in the context, where the shadows
-move first), only that template is re-cut, from the current image (``"ncc_reanchored"``): its
-error cannot reach the answer, which Lucas-Kanade refines against its own templates.
-
-After a fallback (NCC pixel only) the templates are never re-cut: the warp keeps following the
-prediction and the next images are matched against the same templates. Re-anchoring at the
-less accurate NCC pixel would carry its error into every later image, reported as "tracked"
-(on the benchmark's seed 5 such a re-anchor made a 10 px fallback error into 90 px of
-"tracked" answers).
-
-4. *retry*: when, for the second image in a row, the templates do not match (Lucas-Kanade
-   fails, or the coarse NCC), and they were cut before the last tracked image, they are cut
-   again at that image, at its TRACKED pixel (never at an NCC answer), and the image is tried
-   once more from there (the warp predicted since that image); the result's reason starts with
-   ``"reanchored_previous"``, its ``first_try`` timing is the failed attempt's and
-   ``retry_cut`` the new templates' cutting (both in its total; a retry that fails leaves its
-   time as ``retry`` and ``retry_cut``). A retry that does not track leaves the templates as
-   they were, and the next retry waits for a new tracked image; an image tracked by a retry is
-   never where a later retry re-anchors (one such link at most, never a frame-to-frame chain:
-   on the moving-sun held-out traverse sun03, chained retries walked 7 px off, all "tracked").
-   The first failure alone is reported as ever, because the next image often matches the old
-   templates again (on the benchmark's seed02 and seed25 a retry at the first failure
-   re-anchored at a far image and ended 0.3-0.9 px worse). Why: a template whose patch straddles a
-   rock's rim, with another rock behind it, stops matching the original templates well before
-   ``reanchor_scale``; on seed05 under four other draws of the sensor noise
-   (``bench/bench_noise_draws.py``) the target was then lost from the third stop to the end of
-   the approach (76 images), and with the retry every image is tracked (the last mast image
-   0.37-1.54 px off).
-5. *poor match*: a tracked image whose refined ZNCC is under ``reanchor_min_zncc`` and more
-   than ``reanchor_zncc_drop`` under its templates' first match (rule 2 would re-anchor there,
-   keeping its answer's error in every later image) is tried once more the same way, from
-   templates cut at the last tracked image. The retry's answer replaces the first only when it
-   matches better and lies more than ``reanchor_disagree_px`` from it (reason
-   ``"reanchored_previous"``, timings as rule 4's); otherwise the first stands, with what it
-   did to the templates, and the retry's time is its ``retry`` and ``retry_cut`` timings (in
-   its total). Why: on the more-seeds traverse seed17 under another draw of the noise, one such
-   match at 7 m (ZNCC 0.79) was 0.9 px off, re-anchored there, and that error, constant on the
-   rock, grew to 5.2 px at the end of the approach, two images over 5 px reported tracked; the
-   retry was 0.1 px off and the last mast image ends 0.57 px off. Over 91 runs (the benchmark's
-   11 traverses under five draws of the sensor noise, the 18 held-out and more-seeds ones under
-   two) the retry's answer was within 0.1 px of the first at 11 poor matches (they stand) and
-   0.9-1.3 px from it at 3 (seed17 and the moving-sun sun03), where the first was the one in
-   error.
-
-Each re-anchor at a tracked pixel keeps the error of that image: on the simulated approaches,
-matching a template cut at the true pixel into the next image (with the true warp) ends 0.1-1
-px m off (px times range) per stop, with the same sign at every stop for one rock (its relief
-within the template, whose parallax no affine warp follows; it grows with the template's size),
-so ~10 re-anchors over a 10 m approach left the last images 1.5-3 px off. The fine stage's
-small template, matched through the relief measured under it
-(:mod:`rovertrack.tracking.relief`), leaves 0.8 px (median), and averaged with its backward
-match 0.7 px (see docs/benchmarks.md). With the true range maps instead of the stereo relief
-the forward match alone would leave 0.4 px. What is left is mostly set far away: on seed07 the
-answer sits 2.2 mm from the target on the rock by the fourth stop (0.15 px at 7.3 m, where the
-rock's face is seen 61 deg from its normal) and 3.7 mm at the end, where that offset, seen
-head-on from 1.2 m, is 3.9 px (rovertrack.evaluation.metrics.surface_offset). Noise is not
-what limits it: one designation pixel of seed07 is 20 pixels of its last mast image, and the
-Cramer-Rao bound of finding the designation's fine template again under the sensor's noise,
-carried there, is 0.48 px (0.12-0.34 px on the benchmark's ten other traverses;
-rovertrack.evaluation.metrics.designation_floor, docs/benchmarks.md). The cause is the
-target's own relief (bench/bench_relief.py, with the simulator's range maps in place of the
-stereo relief), and how well the stereo pair measures it far away: over eight draws of the
-sensor noise on seed07 (same scene), the last mast image ends 0.26-7.3 px off (median 2.4) with
-the stereo relief, 1.3-2.2 px with the true relief reduced to the quadratic the fine stage
-fits, and 0.25-0.57 px with the true relief at every pixel. The fine template follows the
-smooth (quadratic) surface under it, and the target point is a few millimetres off that surface
-along the line of sight, which turns by 64-74 deg from the designation to the last mast image.
-With the centre's own range (and a 19x19 fine template) the last image is under 1 px on 10 of
-11 traverses, but that relief (0.005-0.03 px of disparity beyond 4 m) is far below what the
-stereo pair resolves there (0.1-0.2 px per pixel). Near the rock it is millimetres, which the
-stereo pair does resolve: the runner undoes, in the images closer than
-``relief_correction_max_range_m``, the offsets the links left, measured from their dense stereo
-(:mod:`rovertrack.tracking.relief_correction`), and moves the 3D target with the answer, so
-that the hazard cameras' handoff starts from it. A new fine template is cut (and its relief
-measured) with every re-anchor.
-
-Template sizes
---------------
-With several sizes the per-coordinate median of the ok answers (``lk_combine="median"``) is
-robust to one size straying (a depth edge in a large template, too little texture in a small
-one); ``"largest"`` keeps the size with the most pixels, the paper's reading ("to retain high
-frequency information at larger sizes"). On four simulated demo traverses the median gave a
-median error of 0.23 px (max 3.1 px, 69 of 74 mast images tracked), the largest size 0.27 px
-(max 4.2 px, 67 tracked); see :class:`~rovertrack.tracking.params.TrackerParams`. A template
-that a mask leaves with too few valid pixels at a coarse level (masks lose pixels at every
-level) is retried at level 0 alone from the NCC answer.
-
-Speed
------
-Only a crop of each image around the search window (plus the templates' reach) is normalised and
-filtered into a pyramid, never the whole image, and the Lucas-Kanade iterations, the template
-levels' preparation (:mod:`rovertrack.tracking._lk_jit`) and the relief's per-pixel disparity
-fits (:mod:`rovertrack.tracking._relief_jit`) run compiled. On the benchmark (1024x1024, one
-core, two jobs at a time on this shared two-core machine) an update took 2.9-4.1 ms median over
-three runs (mean 4.3-5.0 ms), CSRT 27.4-28.2 ms in the same runs (with the fine stage's biweight
-since: 3.2 ms, mean 4.7 ms, CSRT 27.2 ms); the machine's speed varies by 30-40 % over an hour
-(CSRT took 27-40 ms across runs). Back to back on the same traverses, the compiled iterations
-took the median from 6.0 to 3.9 ms (LK 2.5 -> 1.3 ms); the compiled relief fits and template
-levels took the mean from 8.0 ms (the runs before them) to 4.3-5.0 ms. The relief under a new
-fine template, at the designation and at re-anchors (~45 % of the updates), adds ~2 ms median to
-those (7 ms before it was compiled: the centre's stereo match and the per-pixel disparities; the
-partner image, the pair's models and the rectified pair are the runner's, shared with its 3D
-check, which is not counted either), and a re-anchor's templates ~1 ms; the median update is one
-without them.
+Templates are never replaced frame to frame: the warp of the original template is updated
+(the predicted change, ``expected_warp`` or ``expected_scale``, applied first). After a tracked
+image only, they are re-cut at the tracked pixel by the re-anchor rules: 1 scale
+(``reanchor_scale``), 2 appearance (``reanchor_zncc_drop``, ``reanchor_min_zncc``), 3 the coarse
+template alone (``reanchor_min_ncc``), 4 a retry from the last tracked image at a second miss,
+5 a retry of a poor match (``reanchor_disagree_px``); reasons say which (``reanchored``,
+``ncc_reanchored``, ``reanchored_previous``). A fallback never re-cuts. The 3D check is the
+runner's (:func:`rovertrack.tracking.run.track_traverse`), which undoes a rejected update with
+:meth:`Tracker.reject_last`. Why each rule and default: docs/decisions.md#reanchor-rules and
+the entries around it; speed: docs/decisions.md#speed.
 """
 
 from __future__ import annotations
