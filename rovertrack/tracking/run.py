@@ -138,7 +138,16 @@ def _joints(tr: Traverse, cap: Capture) -> dict[str, float] | None:
     if cap.camera not in tr.rig.mast_cameras:
         return None
     measured, commanded = tr.joints(cap), tr.joints(cap, "commanded")
-    return {k: v if math.isfinite(v) else commanded[k] for k, v in measured.items()}
+    out = {k: v if math.isfinite(v) else commanded[k] for k, v in measured.items()}
+    for joint, value in out.items():
+        if not math.isfinite(value):  # as validate says it, naming the file and the line
+            kind = "pan" if joint == tr.rig.pan_joint else "tilt"
+            msg = (
+                f"{tr.path / tr.where(cap)}: no {kind} angle: {kind}_measured_rad and "
+                f"{kind}_commanded_rad are both empty"
+            )
+            raise DatasetError(msg)
+    return out
 
 
 def _partner(tr: Traverse, camera: str) -> str | None:
