@@ -267,3 +267,13 @@ def test_no_python_keyword_hints_in_messages(tmp_path: Path, traverse: Path) -> 
     shutil.copytree(traverse, copy)
     res = CliRunner().invoke(cli, ["simulate", str(copy), "--preset", "small", "-q"])
     one_error_line(res, "not empty; --overwrite")
+
+
+def test_empty_pan_angles_name_the_file_and_line(traverse: Path, tmp_path: Path) -> None:
+    copy = tmp_path / "t"
+    shutil.copytree(traverse, copy)
+    for column in ("pan_measured_rad", "pan_commanded_rad"):
+        _edit_cell(copy / "captures.csv", 6, column, "")
+    res = CliRunner().invoke(cli, ["track", str(copy), "-o", str(tmp_path / "o"), "-q"])
+    one_error_line(res, f"{copy / 'captures.csv'}: line 6 (frame ", "no pan angle")
+    assert "joints['pan']" not in res.stderr
