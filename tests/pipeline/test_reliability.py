@@ -88,11 +88,16 @@ def _times_decrease(rows: Rows) -> None:
             r["time_ns"] = str(t1 + 1)  # after frame 1, before frame 2
 
 
+def _no_pan_angle(rows: Rows) -> None:
+    _row(rows, 2, "mast_left").update(pan_measured_rad="", pan_commanded_rad="")
+
+
 @pytest.mark.parametrize(
     ("edit", "words"),
     [
         (_visible_far_outside, "'visible' but the target pixel [9999.0"),
         (_times_decrease, "must increase"),
+        (_no_pan_angle, "line 6 (frame 2, mast_left): no pan angle"),
     ],
 )
 def test_run_refuses_what_validate_rejects_with_its_message(
