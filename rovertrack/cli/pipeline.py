@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from rovertrack.cli._options import tracker_options
+from rovertrack.cli.pointing import range_options, range_spec
 
 __all__ = ["default_cache_dir", "report", "run", "video"]
 
@@ -38,7 +39,11 @@ def default_cache_dir() -> Path:
     help="Output folder: one subfolder per traverse, summary.csv, summary.json.",
 )
 @tracker_options
-@click.option("--resume", is_flag=True, help="Keep the work an earlier run finished.")
+@click.option(
+    "--resume",
+    is_flag=True,
+    help="Keep the work an earlier run finished (a traverse edited since is run again).",
+)
 @click.option("-j", "--jobs", type=click.IntRange(min=1), default=1, show_default=True)
 @click.option(
     "--cache-dir",
@@ -46,6 +51,7 @@ def default_cache_dir() -> Path:
     default=None,
     help="Cache of the default traverse (default $ROVERTRACK_CACHE or ~/.cache/rovertrack).",
 )
+@range_options
 @click.option("-q", "--quiet", is_flag=True, help="No progress; print only the summary path.")
 def run(
     traverses: tuple[Path, ...],
@@ -57,16 +63,32 @@ def run(
     resume: bool,
     jobs: int,
     cache_dir: Path | None,
+    range_m: float | None,
+    range_sigma_m: float | None,
+    mesh: Path | None,
+    dem: Path | None,
+    dem_origin: tuple[float, float, float] | None,
+    use_depth: bool,
     quiet: bool,
 ) -> None:
     """Run each TRAVERSE end to end: designation, approach tracking in the mast camera,
     handoff, base-placement tracking in the body cameras, metrics.
 
-    Writes OUT/NAME/frames.csv (streamed as images finish), OUT/NAME/metrics.json,
-    OUT/NAME/overlays/*.png and OUT/summary.csv / summary.json. Without TRAVERSE it runs the
-    embedded default, the demo simulation (simulated once, then cached). Exit codes: 0 ok;
-    1 completed with problems (a missing image, a failed designation, a traverse that failed:
-    the others still run); 2 bad input.
+    Writes OUT/NAME/frames.csv, OUT/NAME/metrics.json, OUT/NAME/overlays/*.png (made in
+    OUT/.NAME.partial, streamed as images finish, and swapped in when complete) and
+    OUT/summary.csv / summary.json (merged with the traverses already in OUT). Without
+    TRAVERSE it runs the embedded default, the demo simulation (simulated once, then cached).
+    A designation camera without a stereo partner is designated from one camera (--range-m,
+    --mesh, --dem, the manifest's designation.range or the capture's range map); the checks
+    that needs the partner are skipped and listed in OUT/NAME/metrics.json (checks_skipped).
+    Exit codes: 0 ok; 1 completed with problems (a missing image, an image that does not fit
+    its camera's bits, a failed designation, a traverse that failed: the others still run);
+    2 bad input (what `rovertrack validate` rejects without decoding images, with its message,
+    before any work).
+
+    \b
+    Example:
+      rovertrack run out/t1 out/t2 -o out/run --jobs 2 --set ncc_min_score=0.7 --resume
     """
     from rovertrack.pipeline import default_traverse, format_summary, run_batch
     from rovertrack.pipeline.progress import ProgressLine
@@ -75,6 +97,7 @@ def run(
 
     params = load_params(params_file, overrides)
     make_method(method, params)  # an unknown method fails before any work
+    spec = range_spec(range_m, range_sigma_m, mesh, dem, dem_origin, use_depth)
     paths = list(traverses)
     if not paths:
         say = None if quiet else ProgressLine().message
@@ -89,6 +112,7 @@ def run(
             joint_sigma_rad=joint_sigma_rad,
             resume=resume,
             quiet=quiet,
+            range_source=spec,
         )
     except KeyboardInterrupt:
         click.echo(f"\ninterrupted: finish with rovertrack run ... -o {out} --resume", err=True)
@@ -111,7 +135,12 @@ def run(
 )
 def report(run_dir: Path, out: Path | None) -> None:
     """Write RUN_DIR/report.html: one self-contained page (plots, tables, overlays) from the
-    saved outputs of `rovertrack run`; tracking is never re-run."""
+    saved outputs of `rovertrack run`; tracking is never re-run.
+
+    \b
+    Example:
+      rovertrack report out/run
+    """
     from rovertrack.evaluation.report import write_report
 
     click.echo(str(write_report(run_dir, out)))
@@ -131,7 +160,12 @@ def report(run_dir: Path, out: Path | None) -> None:
 @click.option("--fps", type=click.FloatRange(min=0.1, max=120.0), default=4.0, show_default=True)
 def video(run_dir: Path, out: Path, names: tuple[str, ...], fps: float) -> None:
     """Write the overlays of RUN_DIR as an H.264 video, mast and body views side by side,
-    one video frame per image (per frames.csv row), from the saved outputs only."""
+    one video frame per image (per frames.csv row), from the saved outputs only.
+
+    \b
+    Example:
+      rovertrack video out/run -o out/run/demo.mp4 --traverse demo --fps 6
+    """
     from rovertrack.evaluation.video import write_video
 
     res = write_video(run_dir, out, traverses=names or None, fps=fps)

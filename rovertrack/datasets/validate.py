@@ -19,6 +19,7 @@ here raises for a bad traverse.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,10 +29,10 @@ from numpy.typing import NDArray
 
 from rovertrack.calib.base import FloatArray
 from rovertrack.datasets.images import read_depth, read_image
-from rovertrack.datasets.parse import Loaded, load, strip_root
-from rovertrack.datasets.schema import COLUMNS, MANIFEST_NAME, path_problem
+from rovertrack.datasets.parse import Loaded, iter_captures, load, strip_root
+from rovertrack.datasets.schema import COLUMNS, MANIFEST_NAME, Capture, PathResolver
 from rovertrack.datasets.traverse import Traverse
-from rovertrack.errors import RovertrackError
+from rovertrack.errors import DatasetError, RovertrackError
 
 __all__ = [
     "Loaded",
@@ -70,6 +71,9 @@ class ValidationReport:
         Rows of ``captures.csv`` read without a problem, and their distinct frames.
     cameras : tuple of str
         Cameras that have captures, in the manifest's order.
+    notes : list of str
+        What is not a problem but worth saying: how the designation can be located in 3D
+        (a stereo partner or a range source), or that it cannot without a range source.
     """
 
     path: Path
@@ -77,6 +81,7 @@ class ValidationReport:
     n_captures: int = 0
     n_frames: int = 0
     cameras: tuple[str, ...] = ()
+    notes: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -86,11 +91,10 @@ class ValidationReport:
     def format(self) -> str:
         """The problems, one per line, or ``"<path>: ok (N captures, M frames, cameras ...)"``."""
         if self.problems:
-            return "\n".join(str(p) for p in self.problems)
+            return "\n".join([*(str(p) for p in self.problems), *self.notes])
         cams = ", ".join(self.cameras) or "none"
-        return (
-            f"{self.path}: ok ({self.n_captures} captures, {self.n_frames} frames, cameras {cams})"
-        )
+        ok = f"{self.path}: ok ({self.n_captures} captures, {self.n_frames} frames, cameras {cams})"
+        return "\n".join([ok, *self.notes])
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: path, ok, counts, cameras and problems (``where``, ``message``)."""
@@ -101,120 +105,185 @@ class ValidationReport:
             "n_frames": self.n_frames,
             "cameras": list(self.cameras),
             "problems": [{"where": p.where, "message": p.message} for p in self.problems],
+            "notes": list(self.notes),
         }
 
 
 # ------------------------------------------------------------------------------ file checks
+@dataclass(frozen=True)
+class _Decoded:
+    """What the checks need of a decoded image or range map (kept per distinct file)."""
+
+    shape: tuple[int, ...] = ()
+    dtype: np.dtype[Any] | None = None
+    lo: int = 0
+    hi: int = 0
+    problem: str | None = None  # a range map's depth_problem
+    error: RovertrackError | None = None  # the reader's, when it cannot be read
+
+
 class _Checker:
-    """Reads every file of a parsed traverse and records what is wrong."""
+    """Checks each capture as the table streams by and records what is wrong.
+
+    Only what the checks across rows need is kept (each camera's last time, each frame's
+    first time, the frames and cameras seen, the captures of the designation's frame), never
+    the captures themselves; each distinct image or range-map file is decoded once.
+    """
 
     def __init__(self, loaded: Loaded, problems: list[Problem], *, quick: bool = False) -> None:
         self.loaded, self.problems, self.root = loaded, problems, loaded.root
         self.quick = quick  # no image or range-map decoding
         ok = loaded.manifest is not None and loaded.rig is not None
         self.traverse = Traverse(loaded) if ok else None
+        self.files: list[Problem] = []  # reported after the table's problems, as found
+        self.ordering: list[Problem] = []
+        self.lines: list[int] = []  # per capture index
+        self.frames: set[int] = set()
+        self.cameras: set[str] = set()
+        self.resolve = PathResolver(self.root)
+        self._decoded: dict[tuple[str, str], _Decoded] = {}
+        self._last: dict[str, tuple[int, int]] = {}
+        self._frame_time: dict[int, tuple[int, int]] = {}
 
-    def add(self, where: str, message: str) -> None:
-        self.problems.append(Problem(where, strip_root(message, self.root)))
+    def add(self, where: str, message: str, into: list[Problem] | None = None) -> None:
+        (self.files if into is None else into).append(
+            Problem(where, strip_root(message, self.root))
+        )
 
-    def where(self, i: int, column: str = "") -> str:
-        c = self.loaded.captures[i]
+    def where(self, cap: Capture, column: str = "") -> str:
         name = self.loaded.manifest.get("captures", "") if self.loaded.manifest else ""
-        w = f"{name}: line {self.loaded.lines[i]} (frame {c.frame}, {c.camera})"
+        w = f"{name}: line {self.lines[cap.index]} (frame {cap.frame}, {cap.camera})"
         return f"{w}: {column}" if column else w
 
-    def error(self, i: int, err: RovertrackError) -> None:
-        """A reader error about capture i, split into where and what."""
-        text, where = strip_root(str(err), self.root), self.where(i)
+    def error(self, cap: Capture, err: RovertrackError) -> None:
+        """A reader error about a capture, split into where and what."""
+        text, where = strip_root(str(err), self.root), self.where(cap)
         column, _, rest = text.removeprefix(f"{where}: ").partition(": ")
         if column in COLUMNS and text.startswith(where):
             self.add(f"{where}: {column}", rest)
         else:
             self.add(where, text.removeprefix(f"{where}: "))
 
-    def capture(self, i: int) -> None:
-        cap, t = self.loaded.captures[i], self.traverse
+    def row(self, cap: Capture, line: int) -> None:
+        """Check one capture (``cap.index`` is the number of captures before it)."""
+        self.lines.append(line)
+        self.frames.add(cap.frame)
+        self.cameras.add(cap.camera)
+        t, des = self.traverse, self.loaded.designation
+        if t is not None:
+            t._lines.append(line)  # the reader's messages name the row by capture.index
+            if des is not None and cap.frame == des.frame:
+                t._by_key[(cap.frame, cap.camera)] = cap  # what the designation checks need
+        self.capture(cap)
+        self.order(cap, line)
+
+    def capture(self, cap: Capture) -> None:
+        t = self.traverse
         if t is None:  # no rig: only check that the files decode
             for column, rel in (("image", cap.image), ("depth", cap.depth)):
-                found = path_problem(self.root, rel) if rel and not self.quick else None
-                try:
-                    if isinstance(found, Path):
-                        (read_image if column == "image" else read_depth)(found)
-                except RovertrackError as err:
-                    self.add(self.where(i, column), str(err))
+                if rel and not self.quick:
+                    got = self.decode(column, rel)
+                    if got.error is not None:
+                        self.add(self.where(cap, column), str(got.error))
             return
         try:
             size = t.image_size(cap)
         except RovertrackError as err:
-            self.error(i, err)
+            self.error(cap, err)
             size = None
-        try:
-            t.camera_model(cap)
-        except RovertrackError as err:
-            if cap.model is None:  # a bad per-capture model is reported above
-                self.error(i, err)
+        if cap.model is None:  # a bad per-capture model is reported above
+            try:  # what placing the rig's camera needs (the joint angles), not the model
+                t.rig.T_from_camera(cap.camera, None, t._joint_values(cap))
+            except RovertrackError as err:
+                self.error(cap, err)
         if size is not None:
             if not self.quick:
-                self.image(i, size)
-                self.depth(i)
-            self.pixel(i, size)
+                self.image(cap, size)
+                self.depth(cap, size)
+            self.pixel(cap, size)
 
-    def image(self, i: int, size: tuple[int, int]) -> None:
-        cap, t = self.loaded.captures[i], self.traverse
-        assert t is not None
+    def decode(self, kind: str, rel: str) -> _Decoded:
+        """The decoded file ``rel`` (``kind`` image or depth), read once per distinct file."""
+        key = (kind, rel)
+        got = self._decoded.get(key)
+        if got is not None:
+            return got
+        path = self.resolve(rel)
         try:
-            img = t.image(cap, normalize=False)
+            if isinstance(path, str):  # the parser refused the row already
+                raise DatasetError(path)
+            if kind == "image":
+                img = read_image(path)
+                integer = np.issubdtype(img.dtype, np.integer) and img.size > 0
+                lo, hi = (int(img.min()), int(img.max())) if integer else (0, 0)
+                got = _Decoded(img.shape, img.dtype, lo, hi)
+            else:
+                d = read_depth(path)
+                got = _Decoded(d.shape, d.dtype, problem=depth_problem(d, rel))
         except RovertrackError as err:
-            self.error(i, err)
-            return
-        found = image_problem(img, cap.image, cap.camera, self.loaded.image_bits[cap.camera])
-        if found is not None:
-            self.add(self.where(i, "image"), found)
+            got = _Decoded(error=err)
+        self._decoded[key] = got
+        return got
 
-    def depth(self, i: int) -> None:
-        cap, t = self.loaded.captures[i], self.traverse
-        assert t is not None
-        try:
-            d = t.depth(cap)
-        except RovertrackError as err:
-            self.error(i, err)
-            return
-        found = None if d is None or cap.depth is None else depth_problem(d, cap.depth)
-        if found is not None:
-            self.add(self.where(i, "depth"), found)
+    def sized(self, cap: Capture, kind: str, rel: str, size: tuple[int, int]) -> _Decoded | None:
+        """The decoded file if it reads and has the capture's image size; else say why."""
+        got = self.decode(kind, rel)
+        if got.error is not None:
+            self.add(self.where(cap, kind), str(got.error))
+            return None
+        w, h = size
+        if got.shape != (h, w):
+            size_of = "the camera model" if kind == "image" else "the image"
+            shown = f"{got.shape[1]}x{got.shape[0]}" if len(got.shape) == 2 else str(got.shape)
+            self.add(self.where(cap, kind), f"{rel} is {shown} px, {size_of} is {w}x{h}")
+            return None
+        return got
 
-    def pixel(self, i: int, size: tuple[int, int]) -> None:
-        cap = self.loaded.captures[i]
+    def image(self, cap: Capture, size: tuple[int, int]) -> None:
+        got = self.sized(cap, "image", cap.image, size)
+        if got is None or got.dtype is None:
+            return
+        bits = self.loaded.image_bits[cap.camera]
+        found = _values_problem(got.dtype, got.lo, got.hi, cap.image, cap.camera, bits)
+        if found is not None:
+            self.add(self.where(cap, "image"), found)
+
+    def depth(self, cap: Capture, size: tuple[int, int]) -> None:
+        if cap.depth is None:
+            return
+        got = self.sized(cap, "depth", cap.depth, size)
+        if got is not None and got.problem is not None:
+            self.add(self.where(cap, "depth"), got.problem)
+
+    def pixel(self, cap: Capture, size: tuple[int, int]) -> None:
         if cap.target_pixel_true is None:
             return
         inside = _inside(cap.target_pixel_true, size)
-        where = self.where(i, "target_visibility")
+        where = self.where(cap, "target_visibility")
         px = cap.target_pixel_true.tolist()
         if cap.target_visibility == "visible" and not inside:
             self.add(where, f"'visible' but the target pixel {px} is outside the image")
         elif cap.target_visibility == "outside" and inside:
             self.add(where, f"'outside' but the target pixel {px} is inside the image")
 
-    def order(self) -> None:
-        last: dict[str, tuple[int, int]] = {}
-        frame_time: dict[int, tuple[int, int]] = {}
-        for i, cap in enumerate(self.loaded.captures):
-            line = self.loaded.lines[i]
-            prev = last.get(cap.camera)
-            if prev is not None and cap.time_ns <= prev[0]:
-                self.add(
-                    self.where(i, "time_ns"),
-                    f"times of camera {cap.camera} must increase: {cap.time_ns} after "
-                    f"{prev[0]} on line {prev[1]}",
-                )
-            last[cap.camera] = (cap.time_ns, line)
-            first = frame_time.setdefault(cap.frame, (cap.time_ns, line))
-            if first[0] != cap.time_ns:
-                self.add(
-                    self.where(i, "time_ns"),
-                    f"the images of frame {cap.frame} share one time: {cap.time_ns} here, "
-                    f"{first[0]} on line {first[1]}",
-                )
+    def order(self, cap: Capture, line: int) -> None:
+        prev = self._last.get(cap.camera)
+        if prev is not None and cap.time_ns <= prev[0]:
+            self.add(
+                self.where(cap, "time_ns"),
+                f"times of camera {cap.camera} must increase: {cap.time_ns} after "
+                f"{prev[0]} on line {prev[1]}",
+                self.ordering,
+            )
+        self._last[cap.camera] = (cap.time_ns, line)
+        first = self._frame_time.setdefault(cap.frame, (cap.time_ns, line))
+        if first[0] != cap.time_ns:
+            self.add(
+                self.where(cap, "time_ns"),
+                f"the images of frame {cap.frame} share one time: {cap.time_ns} here, "
+                f"{first[0]} on line {first[1]}",
+                self.ordering,
+            )
 
     def designation(self) -> None:
         des, t = self.loaded.designation, self.traverse
@@ -229,7 +298,32 @@ class _Checker:
                 f"{MANIFEST_NAME}: designation.pixel",
                 f"{des.pixel.tolist()} is outside the {size[0]}x{size[1]} image of "
                 f"{des.camera} at frame {des.frame}",
+                self.problems,
             )
+
+    def designation_source(self) -> list[str]:
+        """How the designation can be located in 3D without a stereo partner: one note (a
+        range source, or that it needs one: ``--range-m``/``--mesh``/``--dem`` or
+        ``designation.range``); none for stereo or when the designation is not readable."""
+        des, t = self.loaded.designation, self.traverse
+        if des is None or t is None or (des.frame, des.camera) not in t._by_key:
+            return []
+        cap = t.capture(des.frame, des.camera)
+        head = f"designation (frame {des.frame}, {des.camera}): "
+        right = next((r for left, r in t.rig.stereo_pairs.values() if left == des.camera), None)
+        partner = right is not None and (des.frame, right) in t._by_key
+        if des.range is not None:
+            src = des.range.describe()
+            return [f"{head}located from one camera with {src} (designation.range)"]
+        if partner:
+            return []  # stereo, as every check assumes: nothing to say
+        if cap.depth is not None:
+            return [f"{head}no stereo partner; located with its capture's range map (depth)"]
+        return [
+            f"{head}cannot be located in 3D: no stereo partner and no range source; give "
+            "designation.range in the manifest, a depth column, or run/designate with "
+            "--range-m R --range-sigma-m S, --mesh FILE or --dem FILE"
+        ]
 
 
 def image_problem(image: NDArray[Any], rel: str, camera: str, bits: int) -> str | None:
@@ -239,13 +333,21 @@ def image_problem(image: NDArray[Any], rel: str, camera: str, bits: int) -> str 
     The per-image half of :func:`validate_traverse` (``rovertrack run`` applies it to each
     image as it reads it, so that no file is decoded twice). ``rel`` names the file.
     """
-    if not np.issubdtype(image.dtype, np.integer):
+    if not np.issubdtype(image.dtype, np.integer) or image.size == 0:
+        return None
+    return _values_problem(image.dtype, int(image.min()), int(image.max()), rel, camera, bits)
+
+
+def _values_problem(
+    dtype: np.dtype[Any], lo: int, hi: int, rel: str, camera: str, bits: int
+) -> str | None:
+    """:func:`image_problem` from an image's type and its smallest and largest values."""
+    if not np.issubdtype(dtype, np.integer):
         return None
     top = 2**bits - 1
     key = f"rover.cameras.{camera}.bits"
-    if np.iinfo(image.dtype).max < top:
-        return f"{rel} is {image.dtype}, too small for {key} = {bits}"
-    lo, hi = int(image.min()), int(image.max())
+    if np.iinfo(dtype).max < top:
+        return f"{rel} is {dtype}, too small for {key} = {bits}"
     if hi > top or lo < 0:
         return f"{rel} has values {lo}..{hi}, outside 0..{top} ({key} = {bits})"
     return None
@@ -268,8 +370,18 @@ def _inside(pixel: FloatArray, size: tuple[int, int]) -> bool:
     return -0.5 <= u <= size[0] - 0.5 and -0.5 <= v <= size[1] - 0.5
 
 
-def validate_traverse(path: str | os.PathLike[str], *, quick: bool = False) -> ValidationReport:
+def validate_traverse(
+    path: str | os.PathLike[str],
+    *,
+    quick: bool = False,
+    progress: Callable[[int, float], None] | None = None,
+) -> ValidationReport:
     """Check a traverse folder completely and return every problem found.
+
+    ``captures.csv`` is streamed: each row is parsed and its files checked as it is read,
+    and only what the checks across rows need is kept, so memory does not grow with the
+    captures (docs/benchmarks.md, "validate"). Each distinct image or range-map file is
+    decoded once, however many rows name it.
 
     Parameters
     ----------
@@ -279,6 +391,9 @@ def validate_traverse(path: str | os.PathLike[str], *, quick: bool = False) -> V
         Skip decoding images and range maps (the checks that need them are
         :func:`image_problem` and :func:`depth_problem`): what ``rovertrack run`` checks
         before any work.
+    progress : callable, optional
+        ``progress(rows_read, fraction)``, called every 1000 rows of ``captures.csv`` and at
+        its end (``fraction`` of the file's bytes read, 0..1).
 
     Returns
     -------
@@ -291,19 +406,26 @@ def validate_traverse(path: str | os.PathLike[str], *, quick: bool = False) -> V
     def collect(where: str, message: str) -> None:
         problems.append(Problem(where, message))
 
-    loaded = load(path, collect)
+    loaded = load(path, collect, captures=False)
     check = _Checker(loaded, problems, quick=quick)
-    for i in range(len(loaded.captures)):
-        check.capture(i)
-    check.order()
-    check.designation()
-    caps = loaded.captures
-    names = list(loaded.rig.cameras) if loaded.rig is not None else sorted({c.camera for c in caps})
-    used = {c.camera for c in caps}
+    rows = [0]
+
+    def on_bytes(done: int, total: int) -> None:
+        if progress is not None:
+            progress(rows[0], done / total if total > 0 else 1.0)
+
+    for cap, line in iter_captures(loaded, collect, on_bytes):
+        rows[0] = line - 1
+        check.row(cap, line)
+    problems.extend(check.files)
+    problems.extend(check.ordering)
+    check.designation()  # its problem comes last
+    names = list(loaded.rig.cameras) if loaded.rig is not None else sorted(check.cameras)
     return ValidationReport(
         path=loaded.root,
         problems=problems,
-        n_captures=len(caps),
-        n_frames=len({c.frame for c in caps}),
-        cameras=tuple(c for c in names if c in used),
+        n_captures=len(check.lines),
+        n_frames=len(check.frames),
+        cameras=tuple(c for c in names if c in check.cameras),
+        notes=check.designation_source(),
     )

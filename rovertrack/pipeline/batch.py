@@ -133,6 +133,7 @@ class _Job:
     resume: bool
     show_progress: bool
     command: list[str]
+    range_source: Any = None  # a RangeSpec for designations without a stereo partner
 
 
 def _run_job(job: _Job) -> TraverseOutcome:
@@ -150,6 +151,7 @@ def _run_job(job: _Job) -> TraverseOutcome:
             progress=ProgressLine() if job.show_progress else None,
             command=job.command,
             check_inputs=False,  # run_batch checked every traverse before any work
+            range_source=job.range_source,
         )
     except (RovertrackError, OSError) as err:
         error = f"{type(err).__name__}: {err}"
@@ -220,6 +222,7 @@ def run_batch(
     quiet: bool = False,
     command: list[str] | None = None,
     names: Sequence[str] | None = None,
+    range_source: Any = None,
 ) -> BatchOutcome:
     """Run every traverse into ``out_dir/NAME`` and write the summary; see the module docstring.
 
@@ -233,7 +236,7 @@ def run_batch(
         No progress lines on stderr.
     names : sequence of str, optional
         Output-folder names, one per traverse (default :func:`traverse_names`).
-    method, params, joint_sigma_rad, resume, command
+    method, params, joint_sigma_rad, resume, command, range_source
         As :func:`~rovertrack.pipeline.traverse_run.run_traverse`.
 
     Raises
@@ -264,7 +267,7 @@ def run_batch(
     parallel = jobs > 1 and len(paths) > 1
     show = not quiet and not parallel
     todo = [
-        _Job(p, out / n, n, method, params, joint_sigma_rad, resume, show, cmd)
+        _Job(p, out / n, n, method, params, joint_sigma_rad, resume, show, cmd, range_source)
         for p, n in zip(paths, names, strict=True)
     ]
     say = None if quiet else ProgressLine().message

@@ -16,7 +16,9 @@ maps (``surface_offset_mm``). Then ``metrics.json``
 (:func:`rovertrack.evaluation.metrics.traverse_metrics`, plus
 ``traverse``, ``runtime_s`` (the tracking stage's seconds, overlays excluded), ``params`` and
 ``provenance``). With ``resume=True`` finished work is kept (see :mod:`rovertrack.pipeline.state`
-for the granularity). Every file is written atomically.
+for the granularity). Every file is written atomically, into ``OUT/.NAME.partial``, which
+becomes ``OUT/NAME`` when complete (:mod:`rovertrack.pipeline.outdir`); images are checked as
+they are read (:mod:`rovertrack.pipeline.checks`, problems into ``metrics.json``).
 """
 
 from __future__ import annotations
@@ -162,6 +164,7 @@ def _track(
     overlay: _Overlays,
     progress: Progress | None,
     work: Work,
+    range_source: Any = None,
 ) -> list[dict[str, Any]]:
     """The tracking stage, streaming ``frames.csv`` and the overlays."""
     from rovertrack.evaluation.metrics import image_surface_offset_mm
@@ -174,8 +177,9 @@ def _track(
     seconds = 0.0
     t0 = time.perf_counter()
     for res in iter_track_traverse(
-        tr, method=method, params=params, joint_sigma_rad=joint_sigma_rad
-    ):
+        tr, method=method, params=params, joint_sigma_rad=joint_sigma_rad,
+        range_source=range_source,
+    ):  # fmt: skip
         cap = tr.capture(res.frame, res.camera)
         offset = image_surface_offset_mm(tr, cap, res.pixel)
         row = as_written(frame_row(res, cap, surface_offset_mm=offset))
@@ -213,6 +217,7 @@ def run_traverse(
     progress: Progress | None = None,
     command: list[str] | None = None,
     check_inputs: bool = True,
+    range_source: Any = None,
 ) -> TraverseOutcome:
     """Run one traverse end to end into ``out_dir``; see the module docstring.
 
@@ -236,6 +241,10 @@ def run_traverse(
         Refuse the traverse first when ``rovertrack validate`` rejects it without decoding
         a file (:func:`~rovertrack.pipeline.checks.check_traverse`; the batch runner checks
         every traverse before any work and passes False).
+    range_source : RangeSpec, optional
+        The designation's range source without a stereo partner (as
+        :func:`rovertrack.tracking.iter_track_traverse`); what the run could not check goes
+        to ``metrics.json`` ``checks_skipped`` (:func:`rovertrack.tracking.run.checks_skipped`).
 
     Returns
     -------
@@ -252,6 +261,7 @@ def run_traverse(
     """
     from rovertrack.evaluation.metrics import capture_poses, traverse_metrics
     from rovertrack.pipeline.checks import check_traverse, open_checked
+    from rovertrack.tracking.run import checks_skipped
 
     src, final = Path(traverse), Path(out_dir)
     name = name or src.resolve().name
@@ -270,6 +280,8 @@ def run_traverse(
             "joint_sigma_rad": joint_sigma_rad,
             "version": __version__,
         }
+        if range_source is not None:
+            key["range_source"] = range_source.to_dict()
         if resume:
             work.temporaries_removed = clean_temporaries(out)
             state, work.note = RunState.load(out, key, inputs)
@@ -302,6 +314,7 @@ def run_traverse(
                 overlay=overlay,
                 progress=progress,
                 work=work,
+                range_source=range_source,
             )
         overlay.prune({str(r["overlay"]) for r in rows})
         state.save(out)
@@ -322,6 +335,7 @@ def run_traverse(
                 "method": method,
                 "joint_sigma_rad": joint_sigma_rad,
                 "params": params.to_dict(),
+                "checks_skipped": checks_skipped(tr, range_source),
                 "provenance": provenance(command),
             }
             seen = list(state.tracking.get("input_problems") or [])

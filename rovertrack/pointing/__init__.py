@@ -4,6 +4,10 @@
   3D target in the rover and world frames with its covariance (epipolar NCC match, sub-pixel
   refinement, triangulation); :func:`with_joint_uncertainty` adds the mast head's pointing
   accuracy to its covariance.
+* Without a stereo partner, :mod:`rovertrack.pointing.range_sources` places the pixel on its
+  ray at a range from the capture's range map, a terrain mesh or DEM, or a stated range (same
+  result type, ``method`` naming the source); :mod:`rovertrack.pointing.one_camera` picks and
+  reads the source for a traverse's capture.
 * :func:`point_camera`: the pan and tilt that put a 3D point exactly on a pixel of a mast
   camera (closed form through the real camera model); :func:`point_camera_naive` is the
   aim-the-head baseline it replaces.

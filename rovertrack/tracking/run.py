@@ -41,6 +41,12 @@
    :mod:`rovertrack.handoff`, reason ``"handoff_image"``); later images are predicted from the
    estimated rover motion and checked with the body pair.
 
+Without a stereo partner the designation is made from one camera and a range source (the
+capture's range map, a terrain mesh or DEM, a stated range: :mod:`rovertrack.pointing.one_camera`)
+and the steps that need the partner (3, 4 and the image handoff of 5) are skipped;
+:func:`checks_skipped` lists them for the run's ``metrics.json``. On a rover without a mast the
+designation camera is a body camera, tracked as in step 5 from the designation on.
+
 Only answers the tracker refined (status ``"tracked"``) that pass the 3D check move the 3D
 target. An unrefined answer (a ``"fallback"`` at the NCC pixel or at a projection) is checked
 and reported but leaves the target where it was: otherwise its error, a few pixels that the 3D
@@ -74,9 +80,11 @@ from rovertrack.tracking.warp_prediction import predict_warp
 
 if TYPE_CHECKING:
     from rovertrack.datasets import Capture, Traverse
+    from rovertrack.datasets.schema import RangeSpec
     from rovertrack.pointing import Designation3D, Prediction
 
 __all__ = [
+    "checks_skipped",
     "iter_track_traverse",
     "make_method",
     "read_results",
@@ -307,8 +315,14 @@ class _Runner:
         reject: Any,
         image: NDArray[np.float32] | None = None,
     ) -> TrackResult:
-        """The 3D check of an answer; updates the 3D target when it passes."""
+        """The 3D check of an answer; updates the 3D target when it passes.
+
+        A camera without a stereo partner has no 3D check (:func:`checks_skipped` says so):
+        its answers are reported as the tracker gave them and the 3D target stays.
+        """
         assert self.target is not None
+        if _partner(self.tr, cap.camera) is None:
+            return res
         d, ms = self.measure(cap, res.pixel, image)
         t0 = time.perf_counter()
         timings = dict(res.timings_ms)
@@ -350,6 +364,26 @@ class _Runner:
             np.asarray(res.pixel, dtype=np.float64),
         )
         return out
+
+    def designate(
+        self, cap: Capture, pixel: FloatArray, image: NDArray[Any], spec: RangeSpec | None
+    ) -> Designation3D | None:
+        """The designation: by stereo (``spec`` None), else from one camera and ``spec``
+        (:func:`~rovertrack.pointing.one_camera.designate_one_camera`), with the mast head's
+        joint uncertainty for a mast camera."""
+        from rovertrack.pointing import with_joint_uncertainty
+        from rovertrack.pointing.one_camera import designate_one_camera
+
+        if spec is None:
+            return self.measure(cap, pixel, image)[0]
+        d = designate_one_camera(self.tr, cap, pixel, spec)
+        joints = _joints(self.tr, cap)
+        if joints is not None and d.ok:
+            d = with_joint_uncertainty(
+                d, self.tr.rig, cap.camera, joints, self.joint_cov,
+                T_world_from_rover=cap.T_world_from_rover_est,
+            )  # fmt: skip
+        return d
 
     # -------------------------------------------------------------- prediction
     def predict(self, cap: Capture) -> Prediction:
@@ -542,6 +576,7 @@ def iter_track_traverse(
     joint_sigma_rad: float = 0.012,
     camera_streams: Sequence[str] | None = None,
     check_3d: bool | None = None,
+    range_source: RangeSpec | None = None,
 ) -> Iterator[TrackResult]:
     """Track the designated target through every image of the tracked cameras, one result at
     a time (as each image is done).
@@ -565,6 +600,13 @@ def iter_track_traverse(
     check_3d : bool, optional
         Whether the 3D check may reject answers; default True for ``"rovertrack"``, False for
         the baselines.
+    range_source : RangeSpec, optional
+        Designate from the designation camera alone with this range source
+        (:mod:`rovertrack.pointing.one_camera`); default: the manifest's
+        ``designation.range``, else stereo with the camera's partner, else the capture's
+        range map. Without a partner the designation camera's answers get no 3D check, no
+        rerun near the rock and no relief correction, and the body cameras no image handoff
+        (:func:`checks_skipped` lists them).
 
     Yields
     ------
@@ -575,9 +617,10 @@ def iter_track_traverse(
     Raises
     ------
     DatasetError
-        No designation, or a designation camera without a stereo partner.
+        No designation, or a designation camera with neither a stereo partner nor a range
+        source.
     ConfigError
-        Unknown method or camera stream.
+        Unknown method or camera stream, a bad range source.
     """
     params = TrackerParams() if params is None else params
     if not (math.isfinite(joint_sigma_rad) and joint_sigma_rad >= 0):
@@ -588,10 +631,11 @@ def iter_track_traverse(
     if des is None:
         msg = f"{tr.path}: the traverse has no designation to track"
         raise DatasetError(msg)
-    if _partner(tr, des.camera) is None:
-        msg = f"{tr.path}: designation camera {des.camera!r} is not the left camera of a pair"
-        raise DatasetError(msg)
+    spec = _designation_source(tr, range_source)
+    stereo_des = _partner(tr, des.camera) is not None
+    mast_des = des.camera in rig.mast_cameras  # else a rover without a mast: body cameras only
     body = [left for left, _ in rig.stereo_pairs.values() if left in rig.body_cameras]
+    body = [c for c in body if c != des.camera]
     streams = [des.camera, *body] if camera_streams is None else list(camera_streams)
     allowed = {des.camera, *body}
     bad = [c for c in streams if c not in allowed]
@@ -623,7 +667,7 @@ def iter_track_traverse(
         )
         d0 = None
     else:
-        d0, _ = run.measure(cap0, pixel0, image0)
+        d0 = run.designate(cap0, pixel0, image0, spec)
         first = _designated(cap0, pixel0, method, d0)
     yield first
     if d0 is None or not d0.ok:
@@ -652,7 +696,8 @@ def iter_track_traverse(
     last_tracked_model = last_model[des.camera]
     # The designation camera's images so far, for the rerun with the near relief.
     history: list[_Step] = []
-    rerun_range = params.relief_rerun_range_m if isinstance(first_tracker, Tracker) else 0.0
+    relief = isinstance(first_tracker, Tracker) and mast_des and stereo_des
+    rerun_range = params.relief_rerun_range_m if relief else 0.0
     for cap in later:
         cam = cap.camera
         image, problem = _read_image(tr, cap)
@@ -699,7 +744,7 @@ def iter_track_traverse(
         target_before = run.target
         if res.ok:
             res = run.check(res, cap, pred, getattr(tracker, "reject_last", None), image)
-        if isinstance(tracker, Tracker) and cam == des.camera:
+        if isinstance(tracker, Tracker) and cam == des.camera and mast_des:
             assert target_before is not None  # set before the designation camera's images
             step = _Step(cap, model, pred, scale, extra["expected_warp"], target_before, res)
             if rerun_range > 0 and res.status == "tracked" and 0 < rng <= rerun_range:
@@ -717,7 +762,7 @@ def iter_track_traverse(
             if "reanchored_previous" in notes:
                 anchors.append(last_tracked_model)
             limit = params.relief_correction_max_range_m
-            if res.status == "tracked" and 0 < rng <= limit:
+            if res.status == "tracked" and 0 < rng <= limit and relief:
                 res = _relief_corrected(run, res, cap, image, anchors, model, rng)
             if "reanchored" in notes:
                 anchors.append(model)
@@ -726,6 +771,73 @@ def iter_track_traverse(
         timings = dict(res.timings_ms)
         timings["total"] = timings.get("total", 0.0) + t_pred + timings.get("check_3d", 0.0)
         yield dataclasses.replace(res, timings_ms=timings)
+
+
+def _designation_source(tr: Traverse, given: RangeSpec | None) -> RangeSpec | None:
+    """The range source of the designation (None: stereo with the partner).
+
+    Raises
+    ------
+    DatasetError
+        The designation camera has neither a partner nor a range source.
+    """
+    from rovertrack.pointing.one_camera import range_source_for
+
+    des = tr.designation
+    assert des is not None
+    cap = tr.capture(des.frame, des.camera)
+    if given is None and des.range is None and _partner(tr, des.camera) is not None:
+        return None
+    spec = range_source_for(tr, cap, given)
+    if spec is None:
+        msg = (
+            f"{tr.path}: designation camera {des.camera!r} has no stereo partner and no range "
+            "source: give designation.range in the manifest, a depth column for its capture, "
+            "or --range-m R --range-sigma-m S, --mesh FILE or --dem FILE"
+        )
+        raise DatasetError(msg)
+    return spec
+
+
+def checks_skipped(traverse: Traverse, range_source: RangeSpec | None = None) -> list[str]:
+    """What :func:`iter_track_traverse` cannot check on this traverse, one line each.
+
+    Empty for a designation camera with a stereo partner on a mast (every check runs).
+
+    Raises
+    ------
+    DatasetError
+        As :func:`iter_track_traverse` (no designation, no range source).
+    """
+    tr, rig = traverse, traverse.rig
+    des = tr.designation
+    if des is None:
+        msg = f"{tr.path}: the traverse has no designation to track"
+        raise DatasetError(msg)
+    spec = _designation_source(tr, range_source)
+    cam = des.camera
+    out: list[str] = []
+    if spec is not None:
+        out.append(f"stereo_designation: designated in {cam} from {spec.describe()}")
+    if _partner(tr, cam) is None:
+        why = f"no stereo partner for {cam}"
+        out += [
+            f"3d_check: {why} (its answers are not verified; the 3D target stays where "
+            "it was designated)",
+            f"relief_rerun: {why}",
+            f"relief_correction: {why}",
+        ]
+        body = [left for left, _ in rig.stereo_pairs.values() if left in rig.body_cameras]
+        if cam in rig.mast_cameras and body:
+            out.append(f"handoff_image: {why} (no mast stereo to render into {body})")
+    if not rig.mast:
+        out.append(
+            f"mast_pointing: the rover has no pointable mast (tracked in the body cameras "
+            f"from {cam}; no handoff)"
+        )
+    elif cam not in rig.mast_cameras:
+        out.append(f"relief_rerun: {cam} is a body camera (no mast approach)")
+    return out
 
 
 def _relief_corrected(
@@ -814,6 +926,7 @@ def track_traverse(
     joint_sigma_rad: float = 0.012,
     camera_streams: Sequence[str] | None = None,
     check_3d: bool | None = None,
+    range_source: RangeSpec | None = None,
 ) -> list[TrackResult]:
     """All of :func:`iter_track_traverse`'s results, in frame order (same arguments)."""
     return list(
@@ -824,6 +937,7 @@ def track_traverse(
             joint_sigma_rad=joint_sigma_rad,
             camera_streams=camera_streams,
             check_3d=check_3d,
+            range_source=range_source,
         )
     )
 
