@@ -334,8 +334,11 @@ def import_rosbag(
     else:
         stages = rule_stages(frames_cams, stops, rig)
     tol_pair = round(m.pair_tolerance_s * 1e9)
-    for cam, t_img, why in problems.images:
-        hit = [i for i, t in enumerate(times) if abs(t - t_img) <= tol_pair]
+    for cam, t_img, t_log, why in problems.images:
+        # the frame taken when it was logged (its stamp may be the bad part), else by stamp
+        hit = [i for i, t in enumerate(times) if abs(t - t_log) <= tol_pair] or [
+            i for i, t in enumerate(times) if abs(t - t_img) <= tol_pair
+        ]
         where = f"frame {hit[0]}" if hit else f"no frame (image at {t_img / 1e9:.9f} s)"
         affected.append(f"{where}: no {cam} image ({why})")
     for cam in contents.dropped_cameras:

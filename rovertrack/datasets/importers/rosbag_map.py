@@ -95,9 +95,8 @@ class _Doc:
     def keys(self, d: Mapping[str, Any], key: str, allowed: set[str], required: set[str]) -> None:
         unknown = sorted(str(k) for k in d if k not in allowed)
         if unknown:
-            raise self.fail(
-                key, f"unknown key {unknown[0]!r} (known: {', '.join(sorted(allowed))})"
-            )
+            where = f"{key}.{unknown[0]}" if key else unknown[0]
+            raise self.fail(where, f"unknown key (known: {', '.join(sorted(allowed))})")
         missing = sorted(required - set(d))
         if missing:
             where = f"{key}.{missing[0]}" if key else missing[0]

@@ -47,7 +47,9 @@ class Problems:
     def __init__(self, skip_bad: bool) -> None:
         self.skip_bad = skip_bad
         self.lines: list[str] = []
-        self.images: list[tuple[str, int, str]] = []  # (camera, stamp_ns, why) left out
+        # images left out: (camera, header stamp, log time, why), all ns
+        self.images: list[tuple[str, int, int, str]] = []
+        self.log_ns: int | None = None  # the log time of the message being read
 
     def report(
         self, message: str, *, fatal: bool = False, image: tuple[str, int] | None = None
@@ -60,7 +62,8 @@ class Problems:
             raise DatasetError(message)
         self.lines.append(message)
         if image is not None:
-            self.images.append((image[0], image[1], message))
+            log = image[1] if self.log_ns is None else self.log_ns
+            self.images.append((image[0], image[1], log, message))
 
 
 @dataclass(frozen=True)
@@ -210,7 +213,8 @@ def read_bags(
                 role[topic] = (r, "")
         conns = [c for c in reader.connections if c.topic in role]
         pending: dict[str, list[tuple[int, str, int, int, int]]] = {}
-        for conn, _, raw in reader.messages(connections=conns):
+        for conn, log_ns, raw in reader.messages(connections=conns):
+            problems.log_ns = int(log_ns)
             key = (id(conn.owner), conn.topic)
             walk.index[key] = walk.index.get(key, -1) + 1
             where = walk.where(conn)
@@ -222,9 +226,11 @@ def read_bags(
                 continue
             try:
                 _take(out, walk, m, kind, cam, msg, conn, where, pending)
-            except DatasetError as err:
+            except DatasetError as err:  # (a problem raised in _take names its place already)
                 img = (cam, stamp_ns(msg)) if kind == "image" else None
-                problems.report(f"{where}: {err}", image=img)
+                text = str(err) if str(err).startswith(where) else f"{where}: {err}"
+                problems.report(text, image=img)
+        problems.log_ns = None
         _check_images(out, m, problems, pending)
     finally:
         reader.close()
@@ -251,6 +257,11 @@ def _take(
                 out.tf_static[child] = (parent, T, w)
             elif walk.in_order(f"tf:{child}", t_ns, w, strict=False):
                 out.tf.setdefault(child, []).append((t_ns, parent, T, w))
+        return
+    if kind == "stops":  # std_msgs integers have no header: the log time
+        t_log = walk.problems.log_ns or 0
+        if walk.in_order("stops", t_log, where, strict=False):
+            out.stops.append((t_log, int(msg.data)))
         return
     t_ns = stamp_ns(msg)
     if kind == "joints":
@@ -282,10 +293,6 @@ def _take(
         c = np.asarray(msg.pose.covariance, dtype=np.float64)
         cov = None if c.size and c[0] < 0 else cov_right_from_ros(c, T_ros)  # -1: unknown
         out.poses.append((t_ns, world_pose(T_ros), cov))
-        return
-    if kind == "stops":
-        if walk.in_order("stops", t_ns, where, strict=False):
-            out.stops.append((t_ns, int(msg.data)))
         return
     if kind == "info":
         if not walk.in_order(f"info:{cam}", t_ns, where, strict=False):
