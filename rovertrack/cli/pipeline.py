@@ -80,7 +80,7 @@ def run(
     TRAVERSE it runs the embedded default, the demo simulation (simulated once, then cached).
     A designation camera without a stereo partner is designated from one camera (--range-m,
     --mesh, --dem, the manifest's designation.range or the capture's range map); the checks
-    that needs the partner are skipped and listed in OUT/NAME/metrics.json (checks_skipped).
+    that need the partner are skipped and listed in OUT/NAME/metrics.json (checks_skipped).
     Exit codes: 0 ok; 1 completed with problems (a missing image, an image that does not fit
     its camera's bits, a failed designation, a traverse that failed: the others still run);
     2 bad input (what `rovertrack validate` rejects without decoding images, with its message,

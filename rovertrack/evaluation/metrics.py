@@ -280,6 +280,8 @@ def traverse_metrics(
     errs = s["all"]
     body = [r for r in rows if not r["camera"].startswith("mast")]
     handoff = next((r for r in body if r["status"] in ("tracked", "fallback")), None)
+    if handoff is not None and handoff["reason"] == "designated":
+        handoff = None  # designated in a body camera (a rover without a mast): no handoff
     target_err = math.nan
     point: FloatArray | None = None
     for f in reversed(frames):

@@ -222,3 +222,14 @@ def test_manifest_designation_range(mono: Path, tmp_path: Path) -> None:
     )  # fmt: skip
     rep = validate_traverse(outside)
     assert rep.problems[0].where == "traverse.yaml: designation.range.path"
+
+
+def test_run_of_a_rover_without_a_mast_reports_no_handoff(no_mast: Path, tmp_path: Path) -> None:
+    from rovertrack.pipeline.traverse_run import run_traverse
+
+    out = run_traverse(no_mast, tmp_path / "run")
+    assert out.status == "ok"
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["tracked"] == 3 and metrics["handoff_err_px"] is None
+    assert metrics["checks_skipped"][0].startswith("mast_pointing: the rover has no")
+    assert metrics["median_err_px"] < 1.0
