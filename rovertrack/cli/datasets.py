@@ -29,7 +29,9 @@ def validate(ctx: click.Context, traverse: Path, as_json: bool) -> None:
 
     folder = traverse.parent if traverse.name == MANIFEST_NAME else traverse
     if not (folder / MANIFEST_NAME).is_file():
-        msg = f"{traverse}: not a traverse (no {MANIFEST_NAME} in it)"
+        exists = (folder / MANIFEST_NAME).exists()  # a FIFO or a folder of that name
+        why = f"{MANIFEST_NAME} is not a regular file" if exists else f"no {MANIFEST_NAME} in it"
+        msg = f"{traverse}: not a traverse ({why})"
         raise DatasetError(msg)
     report = validate_traverse(traverse)
     if as_json:

@@ -169,7 +169,7 @@ def test_fifos_are_refused_not_waited_on(traverse: Path, tmp_path: Path) -> None
     for rel, words in [
         ("captures.csv", "captures.csv: cannot read the file (not a regular file"),
         ("cameras/mast_left.cahvor", "mast_left.cahvor: cannot read the file (not a regular"),
-        ("traverse.yaml", "traverse.yaml"),
+        ("traverse.yaml", "not a traverse (traverse.yaml is not a regular file)"),
     ]:
         copy = tmp_path / rel.replace("/", "_")
         shutil.copytree(traverse, copy)
