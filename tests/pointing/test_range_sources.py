@@ -280,3 +280,39 @@ def test_read_dem_geotiff(tmp_path: Path) -> None:
         read_dem(tmp_path / "plain.tif")
     with pytest.raises(DatasetError, match="no such DEM"):
         read_dem(tmp_path / "none.tif")
+
+
+def test_terrain_files_through_a_range_spec(tmp_path: Path, left: CameraModel) -> None:
+    """A DEM GeoTIFF written to disk, read through the spec (relative to a traverse folder),
+    gives the same point as the in-memory grid; a missing file names itself."""
+    from rovertrack.datasets.schema import RangeSpec
+    from rovertrack.pointing.one_camera import check_range_spec, terrain_surface
+
+    xs = 440.0 + 2.0 * np.arange(60) + 1.0  # pixel centres of a PixelIsArea grid
+    ys = 3060.0 - 2.0 * np.arange(60) - 1.0
+    _, N = np.meshgrid(xs, ys)
+    H = (100.0 + 0.05 * (N - 3000.0)).astype(np.float32)
+    import tifffile
+
+    tags: list[tuple[int, str, int, Any, bool]] = [
+        (33550, "d", 3, (2.0, 2.0, 0.0), False),
+        (33922, "d", 6, (0, 0, 0, 440.0, 3060.0, 0.0), False),
+        (34735, "H", 12, (1, 1, 0, 2, 1024, 0, 1, 1, 1025, 0, 1, 1), False),
+    ]
+    (tmp_path / "terrain").mkdir()
+    tifffile.imwrite(tmp_path / "terrain" / "dem.tif", H, extratags=tags)
+    spec = RangeSpec("dem", 0.1, path="terrain/dem.tif", origin_enu_m=(500.0, 3000.0, 100.0))
+    surface = terrain_surface(spec, tmp_path)
+    assert surface.kind == "dem" and terrain_surface(spec, tmp_path) is surface  # read once
+    expect = dem_surface(H, xs, ys, sigma_m=0.1, origin_enu_m=(500.0, 3000.0, 100.0))
+    pixel = [300.0, 800.0]
+    a = designate_on_surface(left, pixel, surface, T_world_from_rover=np.eye(4))
+    b = designate_on_surface(left, pixel, expect, T_world_from_rover=np.eye(4))
+    assert a.ok and a.method == "dem"
+    np.testing.assert_allclose(a.point_world, b.point_world, atol=1e-4)
+    with pytest.raises(DatasetError, match=r"none\.ply: no such mesh"):
+        terrain_surface(RangeSpec("mesh", 0.1, path="none.ply"), tmp_path)
+    with pytest.raises(ConfigError, match=r"range\.range_m"):
+        check_range_spec(RangeSpec("stated", 0.1))
+    with pytest.raises(ConfigError, match=r"range\.source"):
+        check_range_spec(RangeSpec("lidar", 0.1))
