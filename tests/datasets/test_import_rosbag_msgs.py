@@ -127,8 +127,10 @@ def test_bad_images() -> None:
 def _info(ros1: bool, model: str, coeffs: list[float], **kw: Any) -> Any:
     K = [300.0, 0.5, 160.0, 0.0, 310.0, 120.0, 0.0, 0.0, 1.0]
     names = ("K", "D") if ros1 else ("k", "d")
-    fields = {"width": 320, "height": 240, "distortion_model": model, names[0]: K, names[1]: coeffs,
-              "binning_x": 0, "binning_y": 0, "roi": SimpleNamespace(width=0, height=0)}  # fmt: skip
+    fields = {
+        "width": 320, "height": 240, "distortion_model": model, names[0]: K, names[1]: coeffs,
+        "binning_x": 0, "binning_y": 0, "roi": SimpleNamespace(width=0, height=0),
+    }  # fmt: skip
     fields.update(kw)
     return SimpleNamespace(**fields)
 
