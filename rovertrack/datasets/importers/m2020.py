@@ -43,6 +43,7 @@ from rovertrack.datasets.importers.m2020_product import (
 )
 from rovertrack.datasets.importers.rig import nominal_rig
 from rovertrack.errors import DatasetError
+from rovertrack.fileio import read_text
 from rovertrack.geometry import R_from_q_wxyz, make_T, nearest_rotation
 
 __all__ = ["POSE_COLUMNS", "M2020Import", "group_m2020_frames", "import_m2020", "read_poses"]
@@ -86,12 +87,7 @@ def read_poses(path: str | os.PathLike[str]) -> dict[tuple[int, int], tuple[Floa
         Naming the file and the line: a missing column, a value that is not a number, a
         quaternion that is not of unit norm (within 1e-3), a (site, drive) given twice.
     """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        msg = f"{p}: cannot read the poses file ({err})"
-        raise DatasetError(msg) from err
+    p, text = read_text(path, what="the poses file")  # a FIFO is refused, not waited on
     lines = [
         (i, ln) for i, ln in enumerate(text.splitlines(), 1) if not ln.lstrip().startswith("#")
     ]

@@ -37,6 +37,7 @@ from rovertrack.calib.formats.m2020_json import ROVER_FRAME, parse_m2020_metadat
 from rovertrack.datasets.importers.pds3_product import camera_name, utc_ns
 from rovertrack.datasets.importers.rig import CameraView
 from rovertrack.errors import DatasetError
+from rovertrack.fileio import read_bytes
 from rovertrack.geometry import R_from_q_wxyz, make_T, nearest_rotation
 
 __all__ = ["M2020Product", "TimeSource", "m2020_camera", "product_files", "read_m2020_product"]
@@ -198,7 +199,7 @@ def _xyz(value: Any, source: str) -> FloatArray:
 def _json_part(path: Path) -> tuple[dict[str, Any], Any]:
     import json
 
-    text = path.read_text(encoding="utf-8", errors="replace")
+    text = read_bytes(path, what="the metadata file").decode("utf-8", errors="replace")
     meta = parse_m2020_metadata(text, source=str(path), frame=ROVER_FRAME)
     return json.loads(text), meta
 
