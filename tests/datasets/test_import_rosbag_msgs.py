@@ -170,3 +170,23 @@ def test_stamp_ns() -> None:
         stamp_ns(SimpleNamespace(header=SimpleNamespace(stamp=SimpleNamespace(sec=3, nanosec=25))))
         == 3_000_000_025
     )
+
+
+def test_the_documented_example_map_reads() -> None:
+    from pathlib import Path
+
+    from rovertrack.datasets.importers.rosbag_map import read_bag_map
+
+    m = read_bag_map(Path(__file__).parents[2] / "docs" / "examples" / "rosbag-map.yaml")
+    assert m.rover_frame == "base_link" and m.world_frame == "odom"
+    assert sorted(m.cameras) == [
+        "hazcam_front_left", "hazcam_front_right", "mast_left", "mast_right",
+    ]  # fmt: skip
+    assert m.cameras["mast_left"].frame == "mast_left_optical_frame"
+    assert m.cameras["mast_left"].bits == 12 and m.cameras["hazcam_front_left"].bits is None
+    assert (m.pan.joint, m.tilt.frame, m.tilt.axis.tolist()) == (
+        "mast_pan_joint", "mast_tilt_link", [0.0, 1.0, 0.0],
+    )  # fmt: skip
+    assert m.stages == {0: "panorama", 1: "approach", 9: "handoff", 11: "base_placement"}
+    assert (m.pose_topic, m.truth_topic, m.tf_topic) == ("/odom", "/ground_truth", "/tf")
+    assert m.designation == (0, "mast_left", 511.5, 380.25)
