@@ -137,3 +137,30 @@ def test_disparity_support_flags_a_fattened_target() -> None:
     assert 0.4 < disparity_support(d, (20.0, 20.0)) < 0.8
     d[10:30, 10:30] = np.nan  # no disparity at the target: nothing to judge
     assert np.isnan(disparity_support(d, (20.0, 20.0)))
+
+
+def test_target_point_refuses_a_disparity_its_neighbourhood_does_not_share(
+    small: Traverse, handoff_stop: int
+) -> None:
+    """The cloud's own target is fine; the same cloud with a nearer surface's disparities
+    (+10 px) spread over the rows above and through the target says so, point and all."""
+    import dataclasses
+
+    left, right = _mast(small, handoff_stop)
+    ml, mr = small.camera_model(left, "rover"), small.camera_model(right, "rover")
+    px = np.asarray(left.target_pixel_true)
+    sp = StereoParams(min_depth_m=0.8, max_depth_m=4.0, roi_half_px=48)
+    cloud = dense_stereo(small.image(left), small.image(right), ml, mr, centre=px, params=sp)
+    X, why = cloud.target_point(px)
+    assert why == "" and np.all(np.isfinite(X))
+    assert np.allclose(X, cloud.point_at(px))
+    pair = cloud.pair
+    assert pair is not None
+    o, d = pair.original_left.unproject(px)
+    r = np.asarray(pair.left.project(np.asarray(o) + 1e7 * np.asarray(d)))
+    v0 = cloud.box[1]
+    fat = cloud.disparity.copy()
+    row = round(float(r[1]) - v0)
+    fat[: row + 1] += 10.0  # the target's row and every row above it
+    X2, why2 = dataclasses.replace(cloud, disparity=fat).target_point(px)
+    assert why2 == "target_disparity_inconsistent" and np.all(np.isfinite(X2))
