@@ -11,7 +11,12 @@ __all__ = ["simulate"]
 
 @click.command("simulate")
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path), required=False)
-@click.option("--preset", default="demo", show_default=True, help="demo (1024 px, 10 m) or small.")
+@click.option(
+    "--preset",
+    default="demo",
+    show_default=True,
+    help="demo (1024 px, 10 m), small, or field (a world drawn per seed).",
+)
 @click.option("--seed", type=int, default=None, help="Random seed (replaces the config's).")
 @click.option(
     "--config",
@@ -47,11 +52,11 @@ def simulate(
     Example:
       rovertrack simulate out/seed7 --preset small --seed 7 --set scenario.step_m=0.7
     """
-    from rovertrack.sim.config import load_config, to_dict
+    from rovertrack.sim.config import key_ranges, load_config, to_dict
 
     cfg = load_config(preset, config_file=config_file, overrides=overrides, seed=seed)
     if list_keys:
-        _print_tree(to_dict(cfg))
+        _print_tree(to_dict(cfg), key_ranges())
         return
     if out is None:
         raise click.UsageError("missing argument OUT (the traverse folder to write)")
@@ -64,9 +69,10 @@ def simulate(
     )
 
 
-def _print_tree(d: dict[str, object], prefix: str = "") -> None:
+def _print_tree(d: dict[str, object], ranges: dict[str, str], prefix: str = "") -> None:
     for k, v in d.items():
         if isinstance(v, dict):
-            _print_tree(v, f"{prefix}{k}.")
+            _print_tree(v, ranges, f"{prefix}{k}.")
         else:
-            click.echo(f"{prefix}{k} = {v}")
+            expected = ranges.get(f"{prefix}{k}")
+            click.echo(f"{prefix}{k} = {v}" + (f"    # {expected}" if expected else ""))

@@ -10,6 +10,7 @@ and lists the valid keys.
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -25,12 +26,14 @@ from rovertrack.sim.render import RenderConfig
 from rovertrack.sim.terrain import TerrainConfig
 
 __all__ = [
+    "DESIGNATION_KINDS",
     "PRESETS",
     "ConfigError",
     "RoverConfig",
     "ScenarioConfig",
     "SimConfig",
     "config_keys",
+    "key_ranges",
     "load_config",
     "to_dict",
 ]
@@ -50,6 +53,15 @@ class RoverConfig:
         Whether the rover also has a rear hazard camera pair (not imaged by the scenario).
     image_bits : int
         Bit depth of the stored images.
+    mast_head_rotation_rad, mast_head_offset_m, mast_stereo_rotation_rad : (3,) float
+        Calibration error of the mast head as a whole (rotation vector and offset in the tilt
+        frame) and of the right camera against the left (rotation vector, camera axes):
+        :class:`~rovertrack.sim.rover.RigErrors`. The images come from the true rig, the
+        traverse logs the calibrated (nominal) one.
+    haz_rotation_rad, haz_offset_m : (3,) float
+        Calibration error of the front hazard pair against the rover (rover frame).
+    pan_bias_rad, tilt_bias_rad : float
+        Joint zero offsets: the true angle is the encoders' plus this (never logged).
     """
 
     mast_width_px: int = 1024
@@ -60,6 +72,13 @@ class RoverConfig:
     haz_baseline_m: float = 0.1
     rear_hazcams: bool = False
     image_bits: int = 12
+    mast_head_rotation_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mast_head_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mast_stereo_rotation_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    haz_rotation_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    haz_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    pan_bias_rad: float = 0.0
+    tilt_bias_rad: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -110,6 +129,12 @@ class ScenarioConfig:
         Approach stops at which a boulder is placed between the mast and the target.
     stop_interval_s : float
         Time between stops, seconds (frames within a stop are 1 s apart).
+    designation_kind : str
+        Where the scientist clicks: ``rock_face`` (60 % up the target rock's face),
+        ``rock_top`` (just below its silhouette seen from the start), ``pebble`` (the face of a
+        pebble of ``pebble_diameter_m``) or ``ground`` (textured ground, no rock).
+    pebble_diameter_m : (float, float)
+        Diameter range of the target pebble, metres.
     """
 
     target_range_m: float = 10.0
@@ -131,6 +156,8 @@ class ScenarioConfig:
     sun_azimuth_step_rad: float = 0.0
     occluded_stops: tuple[int, ...] = ()
     stop_interval_s: float = 60.0
+    designation_kind: str = "rock_face"
+    pebble_diameter_m: tuple[float, float] = (0.05, 0.1)
 
 
 @dataclass(frozen=True)
@@ -147,6 +174,14 @@ class SimConfig:
     render: RenderConfig = field(default_factory=RenderConfig)
     rover: RoverConfig = field(default_factory=RoverConfig)
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+
+
+#: Where a scientist may designate the target (``scenario.designation_kind``).
+DESIGNATION_KINDS = ("rock_face", "rock_top", "pebble", "ground")
+
+
+def _norm_below(limit: float) -> Any:
+    return lambda x: math.sqrt(sum(v * v for v in x)) <= limit
 
 
 # Checks beyond the type: key -> (predicate, what is expected). Keys not listed only need the type.
@@ -183,6 +218,40 @@ _RANGES: dict[str, tuple[Any, str]] = {
     ),
     "scenario.occluded_stops": (lambda x: all(s >= 1 for s in x), "approach stop indices >= 1"),
     "seed": (lambda x: x >= 0, "an integer >= 0"),
+    "rover.mast_head_rotation_rad": (_norm_below(0.05), "a rotation vector of norm <= 0.05 rad"),
+    "rover.mast_head_offset_m": (_norm_below(0.05), "an offset of norm <= 0.05 m"),
+    "rover.mast_stereo_rotation_rad": (
+        _norm_below(0.005),
+        "a rotation vector of norm <= 0.005 rad (a rover's: <= 0.02 deg, 3.5e-4 rad)",
+    ),
+    "rover.haz_rotation_rad": (_norm_below(0.05), "a rotation vector of norm <= 0.05 rad"),
+    "rover.haz_offset_m": (_norm_below(0.05), "an offset of norm <= 0.05 m"),
+    "rover.pan_bias_rad": (lambda x: abs(x) <= 0.05, "a bias in [-0.05, 0.05] rad"),
+    "rover.tilt_bias_rad": (lambda x: abs(x) <= 0.05, "a bias in [-0.05, 0.05] rad"),
+    "scenario.designation_kind": (
+        lambda x: x in DESIGNATION_KINDS,
+        f"one of {', '.join(DESIGNATION_KINDS)}",
+    ),
+    "scenario.pebble_diameter_m": (
+        lambda x: 0.01 <= x[0] <= x[1] <= 0.2,
+        "[min, max] diameters with 0.01 <= min <= max <= 0.2 m",
+    ),
+    "render.albedo_source": (
+        lambda x: bool(x),
+        "builtin (procedural), skimage (scikit-image's photographs) or a folder of images",
+    ),
+    "render.albedo_texel_m": (lambda x: 1e-4 <= x <= 0.1, "metres per texel in [1e-4, 0.1]"),
+    "render.albedo_seed": (lambda x: x >= 0, "an integer >= 0 (which photographs and offsets)"),
+    "render.mipmap": (lambda x: True, "true (filter to the pixel footprint) or false"),
+    "render.haze": (lambda x: 0 <= x <= 0.99, "the airlight fraction at 10 m, in [0, 0.99]"),
+    "render.sun_elevation_rad": (
+        lambda x: -math.pi / 2 <= x <= math.pi / 2,
+        "an elevation in [-pi/2, pi/2] rad (the field preset draws 15-70 deg)",
+    ),
+    "terrain.rock_shapes": (
+        lambda x: all(w >= 0 for w in x) and sum(x) > 0,
+        "weights >= 0 of round, slab, block, buried rocks, not all 0",
+    ),
     "noise_draw": (lambda x: x >= 0, "an integer >= 0"),
 }
 
@@ -205,6 +274,14 @@ PRESETS: dict[str, dict[str, Any]] = {
             "panorama_offset_px": [30.0, 15.0],
             "base_placement_moves": 2,
         },
+    },
+    # Scene families: photographs on the ground and rocks, rocks of several shapes, a sun at
+    # 15-70 deg, haze, calibration errors and a designation kind, drawn per seed
+    # (rovertrack.sim.field; the draws are config values, so the provenance records them).
+    "field": {
+        "name": "field",
+        "render": {"albedo_source": "skimage"},
+        "terrain": {"rock_abundance": 0.09},
     },
 }
 
@@ -307,7 +384,25 @@ def load_config(
     if preset not in PRESETS:
         msg = f"unknown preset {preset!r}; presets: {', '.join(PRESETS)}"
         raise ConfigError(msg)
-    cfg = _build(SimConfig, PRESETS[preset], "", SimConfig())
+    overrides = tuple(overrides)
+    cfg = _load(PRESETS[preset], config_file, overrides, seed)
+    if preset == "field":
+        from rovertrack.sim.field import field_values
+
+        # The seed's draws, then the file and --set items over them (what a user sets wins).
+        base = _build(SimConfig, PRESETS[preset], "", SimConfig())
+        drawn = _build(SimConfig, field_values(cfg.seed), "", base)
+        cfg = _load(to_dict(drawn), config_file, overrides, seed)
+    return cfg
+
+
+def _load(
+    preset: Mapping[str, Any],
+    config_file: str | Path | None,
+    overrides: tuple[str, ...],
+    seed: int | None,
+) -> SimConfig:
+    cfg = _build(SimConfig, preset, "", SimConfig())
     if config_file is not None:
         path, text = read_text(config_file, error=ConfigError, what="the config file")
         try:
@@ -329,6 +424,11 @@ def load_config(
     if seed is not None:
         cfg = _build(SimConfig, {"seed": seed}, "", cfg)
     return cfg
+
+
+def key_ranges() -> dict[str, str]:
+    """What each checked key expects (``rovertrack simulate --list-keys`` prints it)."""
+    return {k: text for k, (_, text) in _RANGES.items()}
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

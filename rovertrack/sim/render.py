@@ -13,6 +13,8 @@ Shading is Lambertian with ambient light and cast shadows::
 with ``n`` the smooth normal (vertex normals interpolated with the hit's barycentric
 coordinates) and ``lit`` 0 where a ray from the hit (lifted 1 mm along the face normal) towards
 the sun hits anything. Where nothing is hit the sky shows, a little brighter near the horizon.
+With ``haze`` > 0 an airlight that grows with range (the horizon sky's brightness) replaces part
+of the light from each hit, lowering the contrast of far ground.
 The sensor turns ``exposure * value`` of full scale into electrons (``gain_e_per_dn``), adds
 Poisson shot noise and Gaussian read noise from the caller's generator, clips and quantises to
 ``bits`` (12 by default: values 0 .. 4095 in uint16).
@@ -73,6 +75,20 @@ class RenderConfig:
         Sky brightness (in units of a lit albedo) at the horizon and straight up.
     soil_albedo, rock_albedo, texture_contrast : float
         Passed to :class:`~rovertrack.sim.texture.TextureSet`.
+    albedo_source : str
+        ``builtin`` (the procedural mix of :class:`~rovertrack.sim.texture.TextureSet`),
+        ``skimage`` (scikit-image's offline regolith-like photographs) or a folder of images
+        (PNG, TIFF, PDS3 IMG): :class:`~rovertrack.sim.albedo.PhotoTextureSet`.
+    albedo_texel_m : float
+        Metres per texel of the photographs on the ground and rocks (not for ``builtin``).
+    albedo_seed : int
+        Which photographs, windows, rotations and offsets (not for ``builtin``).
+    mipmap : bool
+        Filter the texture to each pixel's footprint (False samples the full-resolution
+        texture: aliasing that differs between the two eyes; for comparisons).
+    haze : float
+        Fraction of the light from 10 m away replaced by airlight (the horizon sky's
+        brightness): ``value = T value + (1 - T) sky_horizon``, ``T = (1 - haze)**(r / 10 m)``.
     """
 
     sun_azimuth_rad: float = 2.4
@@ -89,6 +105,11 @@ class RenderConfig:
     soil_albedo: float = 0.55
     rock_albedo: float = 0.65
     texture_contrast: float = 1.0
+    albedo_source: str = "builtin"
+    albedo_texel_m: float = 0.003
+    albedo_seed: int = 0
+    mipmap: bool = True
+    haze: float = 0.0
 
     def __post_init__(self) -> None:
         def num(key: str, **bounds: Any) -> float:
@@ -108,6 +129,15 @@ class RenderConfig:
         num("soil_albedo", low=0.0, high=1.0)
         num("rock_albedo", low=0.0, high=1.0)
         num("texture_contrast", low=0.0)
+        num("albedo_texel_m", low=1e-4, high=0.1)
+        check_int("RenderConfig.albedo_seed", self.albedo_seed, low=0)
+        num("haze", low=0.0, high=0.99)
+        if not isinstance(self.albedo_source, str) or not self.albedo_source:
+            msg = (
+                "RenderConfig.albedo_source: expected builtin, skimage or a folder, "
+                f"got {self.albedo_source!r}"
+            )
+            raise ConfigError(msg)
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any], *, where: str = "render") -> RenderConfig:
@@ -118,6 +148,27 @@ class RenderConfig:
     def full_scale(self) -> int:
         """Largest pixel value, ``2**bits - 1``."""
         return int(2**self.bits - 1)
+
+
+def _textures(cfg: RenderConfig, seed: int) -> TextureSet:
+    """The texture set a config asks for (the procedural one, or photographs)."""
+    if cfg.albedo_source == "builtin":
+        return TextureSet(
+            seed,
+            soil_albedo=cfg.soil_albedo,
+            rock_albedo=cfg.rock_albedo,
+            contrast=cfg.texture_contrast,
+        )
+    from rovertrack.sim.albedo import PhotoTextureSet
+
+    return PhotoTextureSet(
+        cfg.albedo_source,
+        cfg.albedo_seed + seed,
+        texel_m=cfg.albedo_texel_m,
+        soil_albedo=cfg.soil_albedo,
+        rock_albedo=cfg.rock_albedo,
+        contrast=cfg.texture_contrast,
+    )
 
 
 def sun_direction(azimuth_rad: float, elevation_rad: float) -> FloatArray:
@@ -183,12 +234,7 @@ class Renderer:
             raise ConfigError(msg)
         self.terrain = terrain
         self.config = cfg
-        self.textures = TextureSet(
-            check_int("seed_texture", seed_texture, low=0),
-            soil_albedo=cfg.soil_albedo,
-            rock_albedo=cfg.rock_albedo,
-            contrast=cfg.texture_contrast,
-        )
+        self.textures = _textures(cfg, check_int("seed_texture", seed_texture, low=0))
         self._o3c: Any = o3d.core  # its stubs want dtype and device that have defaults
         self._scene = o3d.t.geometry.RaycastingScene(nthreads=cfg.threads)
         self._scene.add_triangles(
@@ -425,6 +471,8 @@ class Renderer:
 
         cos_incidence = np.maximum(np.abs(f_dot_d), np.float32(0.05))
         footprint = t * rays.pixel_angle / np.sqrt(cos_incidence)
+        if not cfg.mipmap:
+            footprint = np.zeros_like(footprint)
         albedo = self.textures.ground_albedo_at(p[0], p[1], footprint)
         ridx = np.flatnonzero(mat > 0)
         if ridx.size:
@@ -445,6 +493,11 @@ class Renderer:
         shade *= np.float32(cfg.albedo_scale)
         up = np.minimum(np.maximum(-d[2], np.float32(0.0)), np.float32(1.0))
         sky = np.float32(cfg.sky_horizon) + np.float32(cfg.sky_zenith - cfg.sky_horizon) * up
+        if cfg.haze > 0:
+            # Airlight: T = (1 - haze) ** (range / 10 m) of the light comes through.
+            trans = np.exp(t * np.float32(np.log1p(-cfg.haze) / 10.0))
+            shade *= trans
+            shade += np.float32(cfg.sky_horizon) * (np.float32(1.0) - trans)
         value = np.where(hit, shade, sky)
         if not rays.all_valid:
             value[~rays.valid] = 0.0

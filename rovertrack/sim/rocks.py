@@ -17,6 +17,11 @@ Rocks are randomly deformed, partly buried ellipsoids: an icosphere whose radius
 bumps and a few flat cuts (angular faces), flattened and stretched to the sampled size, yawed,
 and seated at the local ground height so that its exposed height is 0.4-0.6 of its diameter.
 Small rocks get 80 triangles, rocks over 0.15 m 320 and rocks over 0.4 m 1280.
+
+Besides these ``round`` rocks, a mix (:data:`ROCK_SHAPES`, weights ``terrain.rock_shapes``) may
+hold ``slab`` (flat-topped, low and long), ``block`` (angular: twelve flat cuts, few bumps, tall)
+and ``buried`` (mostly under the ground: a low, wide cap) rocks. The default mix, round only,
+draws exactly what it always drew.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from rovertrack.errors import ShapeError
 from rovertrack.sim._checks import check_number
 
 __all__ = [
+    "ROCK_SHAPES",
     "Rock",
     "Rocks",
     "build_rocks",
@@ -47,6 +53,16 @@ IntArray = NDArray[np.int32]
 
 # Icosphere subdivision level by diameter: (upper diameter bound in metres, level).
 _LEVELS = ((0.15, 1), (0.40, 2), (np.inf, 3))
+
+#: Rock shapes, in the order of ``terrain.rock_shapes``'s weights (index = ``Rocks.shape``).
+ROCK_SHAPES = ("round", "slab", "block", "buried")
+# Per shape: exposed height / diameter, elongation, centre depth (fraction of the upward
+# extent) as (low, high) ranges the round rock's uniform draws are mapped onto.
+_SHAPE_RANGES = {
+    1: ((0.15, 0.3), (1.4, 2.4), (0.0, 0.2)),
+    2: ((0.5, 0.8), (1.0, 1.4), (0.05, 0.25)),
+    3: ((0.15, 0.3), (1.0, 1.6), (0.55, 0.8)),
+}
 
 
 def golombek_rapp_q(k: float) -> float:
@@ -124,6 +140,8 @@ class Rocks:
         Rotation of the rock's long axis from north (x) towards east (y).
     albedo : (N,) ndarray of float64
         Per-rock albedo factor (about 1), applied by the renderer's rock texture.
+    shape : (N,) ndarray of int32, optional
+        Index into :data:`ROCK_SHAPES` (all 0, round, when not given).
     """
 
     centres: FloatArray
@@ -132,9 +150,16 @@ class Rocks:
     tops: FloatArray
     yaw_rad: FloatArray
     albedo: FloatArray
+    shape: IntArray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.radii_m)
+        kind = np.zeros(n, np.int32) if self.shape is None else np.array(self.shape, np.int32)
+        if kind.shape != (n,) or np.any((kind < 0) | (kind >= len(ROCK_SHAPES))):
+            msg = f"Rocks.shape: expected {n} indices into {ROCK_SHAPES}, got {kind.tolist()!r:.80}"
+            raise ShapeError(msg)
+        kind.setflags(write=False)
+        object.__setattr__(self, "shape", kind)
         for name in ("centres", "radii_m", "heights_m", "tops", "yaw_rad", "albedo"):
             arr = np.array(getattr(self, name), dtype=np.float64)
             want = (n, 3) if name in ("centres", "tops") else (n,)
@@ -228,19 +253,64 @@ def _unit_vectors(rng: np.random.Generator, shape: tuple[int, ...]) -> FloatArra
     return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-12)
 
 
-def _deformed_radius(unit: FloatArray, rng: np.random.Generator, n: int) -> FloatArray:
-    """(n, V) radius factors: smooth bumps, a few flat cuts and a little vertex noise."""
+def _deformed_radius(
+    unit: FloatArray, rng: np.random.Generator, n: int, kinds: IntArray | None = None
+) -> FloatArray:
+    """(n, V) radius factors: smooth bumps, a few flat cuts and a little vertex noise.
+
+    ``kinds`` (shape indices) given, blocks get six more cuts, nearer the centre, and weaker
+    bumps; slabs a flat top (a horizontal cut); the extra draws come after the round ones.
+    """
     n_bumps, n_cuts = 6, 6
     c = _unit_vectors(rng, (n, n_bumps))
     g = rng.normal(0.0, 0.10, (n, n_bumps))
+    if kinds is not None:
+        g = g * np.where(kinds == 2, 0.3, 1.0)[:, None]
     r = 1.0 + np.einsum("nj,njv->nv", g, np.exp((np.einsum("njk,vk->njv", c, unit) - 1.0) / 0.35))
     normals = _unit_vectors(rng, (n, n_cuts))
     dist = rng.uniform(0.55, 0.9, (n, n_cuts))
+    if kinds is not None:
+        block = (kinds == 2)[:, None]
+        extra_n = _unit_vectors(rng, (n, n_cuts))
+        extra_d = rng.uniform(0.55, 0.75, (n, n_cuts))
+        extra_d = np.where(block, extra_d, np.inf)
+        dist = np.where(block, 0.55 + (dist - 0.55) * 0.6, dist)
+        top = np.zeros((n, 1, 3))
+        top[:, 0, 2] = -1.0  # up (z is down)
+        top_d = np.where(kinds[:, None] == 1, 0.6, np.inf)
+        normals = np.concatenate([normals, extra_n, top], axis=1)
+        dist = np.concatenate([dist, extra_d, top_d], axis=1)
     cosang = np.einsum("njk,vk->njv", normals, unit)
     cut = np.where(cosang > 1e-3, dist[:, :, None] / np.maximum(cosang, 1e-3), np.inf)
     r = np.minimum(r, cut.min(axis=1))
     r *= 1.0 + rng.normal(0.0, 0.02, r.shape)
     return np.asarray(np.clip(r, 0.55, 1.45), dtype=np.float64)
+
+
+def _draw_shapes(weights: ArrayLike | None, rng: np.random.Generator, n: int) -> IntArray | None:
+    """Each rock's shape index, or None for round only (nothing drawn)."""
+    if weights is None:
+        return None
+    w = np.asarray(weights, dtype=np.float64).reshape(-1)
+    if w.shape != (len(ROCK_SHAPES),) or np.any(w < 0) or not np.isfinite(w).all() or w.sum() <= 0:
+        msg = f"rock_shapes: expected {len(ROCK_SHAPES)} weights >= 0, not all 0, got {w.tolist()}"
+        raise ShapeError(msg)
+    if np.all(w[1:] == 0):
+        return None
+    return rng.choice(len(ROCK_SHAPES), size=n, p=w / w.sum()).astype(np.int32)
+
+
+def _shape_ranges(
+    kinds: IntArray, frac: FloatArray, elong: FloatArray, burial: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The round rock's uniform draws mapped onto each shape's ranges (:data:`_SHAPE_RANGES`)."""
+    out = [frac.copy(), elong.copy(), burial.copy()]
+    base = ((0.4, 0.6), (1.0, 1.6), (0.1, 0.4))
+    for kind, ranges in _SHAPE_RANGES.items():
+        sel = kinds == kind
+        for k, ((lo, hi), (b0, b1)) in enumerate(zip(ranges, base, strict=True)):
+            out[k][sel] = lo + (out[k][sel] - b0) / (b1 - b0) * (hi - lo)
+    return out[0], out[1], out[2]
 
 
 def build_rocks(
@@ -250,6 +320,7 @@ def build_rocks(
     rng: np.random.Generator,
     *,
     height_fraction: ArrayLike | None = None,
+    shape_weights: ArrayLike | None = None,
 ) -> tuple[Rocks, FloatArray, IntArray, IntArray]:
     """Rock shapes and their meshes, all drawn from ``rng`` (deterministic for a given state).
 
@@ -262,7 +333,11 @@ def build_rocks(
     diameters_m : (N,) array_like of float64
     rng : numpy.random.Generator
     height_fraction : (N,) array_like, optional
-        Exposed height over diameter; drawn from U(0.4, 0.6) where NaN or not given.
+        Exposed height over diameter; drawn from the shape's range where NaN or not given
+        (round: U(0.4, 0.6)).
+    shape_weights : (4,) array_like, optional
+        Weights of :data:`ROCK_SHAPES` (normalised here); each rock's shape is drawn first.
+        None or round only draws exactly what round rocks always drew.
 
     Returns
     -------
@@ -277,13 +352,16 @@ def build_rocks(
     n = len(p)
     z0 = np.asarray(ground_z, dtype=np.float64).reshape(n)
     d = np.asarray(diameters_m, dtype=np.float64).reshape(n)
+    kinds = _draw_shapes(shape_weights, rng, n)
     frac = rng.uniform(0.4, 0.6, n)
+    elong = rng.uniform(1.0, 1.6, n)
+    burial = rng.uniform(0.1, 0.4, n)  # centre depth as a fraction of the upward extent
+    if kinds is not None:
+        frac, elong, burial = _shape_ranges(kinds, frac, elong, burial)
     if height_fraction is not None:
         given = np.asarray(height_fraction, dtype=np.float64).reshape(n)
         frac = np.where(np.isfinite(given), given, frac)
     h = frac * d
-    elong = rng.uniform(1.0, 1.6, n)
-    burial = rng.uniform(0.1, 0.4, n)  # centre depth as a fraction of the upward extent
     yaw = rng.uniform(0.0, 2.0 * np.pi, n)
     albedo = np.exp(rng.normal(0.0, 0.12, n))
     # Horizontal semi-axes: the cross-section at the ground covers pi D^2 / 4.
@@ -304,7 +382,7 @@ def build_rocks(
         if idx.size == 0:
             continue
         unit, faces = icosphere(lv)
-        r = _deformed_radius(unit, rng, idx.size)
+        r = _deformed_radius(unit, rng, idx.size, None if kinds is None else kinds[idx])
         local = r[:, :, None] * unit[None]  # (m, V, 3), z down
         upward = np.max(-local[:, :, 2], axis=1)
         local[:, :, 0] *= semi_a[idx, None]
@@ -341,5 +419,6 @@ def build_rocks(
         tops=tops,
         yaw_rad=yaw,
         albedo=albedo,
+        shape=None if kinds is None else kinds,
     )
     return rocks, vertices, triangles.astype(np.int32), rock_of.astype(np.int32)

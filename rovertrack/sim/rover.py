@@ -10,9 +10,15 @@ ground under the middle of the body. Joint frames ``pan`` and ``tilt`` share the
 directions at zero angles; positive pan turns right (about +z, down), positive tilt looks up
 (about +y). Camera frames are x right, y down, z forward. The cameras' models are built in their
 own frames and re-expressed in the rover frame for given joint angles.
+
+:class:`RigErrors` is a rover's calibration error: the rig that really took the images differs
+from the calibrated one by a rotation and offset of the mast head as a whole, a small rotation
+of each mast camera against its partner and a rotation and offset of the hazard pair.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -21,8 +27,57 @@ from rovertrack.calib.cahvor import CAHVOR
 from rovertrack.calib.cahvore import CAHVORE
 from rovertrack.calib.rig import Rig
 from rovertrack.geometry import FrameGraph, make_T
+from rovertrack.geometry.rotations import R_from_rotvec
 
-__all__ = ["HAZ_CAMERAS", "MAST_CAMERAS", "REAR_HAZ_CAMERAS", "default_rig"]
+__all__ = ["HAZ_CAMERAS", "MAST_CAMERAS", "REAR_HAZ_CAMERAS", "RigErrors", "default_rig"]
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class RigErrors:
+    """How the true rig differs from the calibrated one (all zero: not at all).
+
+    Attributes
+    ----------
+    mast_head_rotation_rad : (3,) rotation vector
+        Rotation of the mast head as a whole (both cameras, about their midpoint), in the tilt
+        frame (x forward, y right, z down at zero angles).
+    mast_head_offset_m : (3,)
+        Translation of the mast head, tilt frame, metres.
+    mast_stereo_rotation_rad : (3,) rotation vector
+        Rotation of the right mast camera against the left one, in camera axes (x right,
+        y down, z forward): each turns by half of it, in opposite senses, about its own centre.
+    haz_rotation_rad : (3,) rotation vector
+        Rotation of the front hazard pair (about its midpoint) in the rover frame.
+    haz_offset_m : (3,)
+        Translation of the front hazard pair, rover frame, metres.
+    """
+
+    mast_head_rotation_rad: Vec3 = (0.0, 0.0, 0.0)
+    mast_head_offset_m: Vec3 = (0.0, 0.0, 0.0)
+    mast_stereo_rotation_rad: Vec3 = (0.0, 0.0, 0.0)
+    haz_rotation_rad: Vec3 = (0.0, 0.0, 0.0)
+    haz_offset_m: Vec3 = (0.0, 0.0, 0.0)
+
+
+def _moved(
+    Ts: list[FloatArray], rotvec: Vec3, offset: Vec3, own: list[Vec3] | None = None
+) -> list[FloatArray]:
+    """Parent-from-camera transforms moved as one body about their centres' midpoint by
+    ``rotvec`` and ``offset`` (parent frame), each first turned by its ``own`` rotation vector
+    (camera axes, about its own centre)."""
+    mid = np.mean([T[:3, 3] for T in Ts], axis=0)
+    R = R_from_rotvec(np.asarray(rotvec, dtype=np.float64))
+    out = []
+    for k, T in enumerate(Ts):
+        R_cam = T[:3, :3]
+        if own is not None:
+            R_cam = R_cam @ R_from_rotvec(np.asarray(own[k], dtype=np.float64))
+        t = mid + R @ (T[:3, 3] - mid) + np.asarray(offset, dtype=np.float64)
+        out.append(make_T(R @ R_cam, t))
+    return out
+
 
 MAST_CAMERAS = ("mast_left", "mast_right")
 HAZ_CAMERAS = ("hazcam_front_left", "hazcam_front_right")
@@ -97,6 +152,7 @@ def default_rig(
     rear_hazcams: bool = False,
     mast_size: tuple[int, int] = (1024, 1024),
     haz_size: tuple[int, int] = (1024, 1024),
+    errors: RigErrors | None = None,
 ) -> Rig:
     """The default rover: offset pan/tilt mast with a Navcam pair, front (and rear) Hazcam pairs.
 
@@ -104,7 +160,8 @@ def default_rig(
     0.25 m above the pan joint; the cameras sit 0.08 m ahead of and 0.05 m above the tilt axis,
     so both axes miss every camera centre. The arm base is 0.40 m ahead of the body centre,
     0.45 m above the ground. ``mast_size`` and ``haz_size`` are (width, height) in pixels; the
-    fields of view stay the same.
+    fields of view stay the same. ``errors`` gives the true rig of a rover whose calibration
+    (the rig without them) is that far off.
     """
     g = FrameGraph()
     g.add_frame("rover")
@@ -127,12 +184,23 @@ def default_rig(
         limits=(np.radians(-80.0), np.radians(80.0)),
     )
     b = mast_baseline_m / 2.0
-    for name, y in zip(MAST_CAMERAS, (-b, b), strict=True):
-        g.add_fixed("tilt", name, make_T(_R_FWD_FROM_CAM, [0.08, y, -0.05]))
+    mast_T = [make_T(_R_FWD_FROM_CAM, [0.08, y, -0.05]) for y in (-b, b)]
     hb = haz_baseline_m / 2.0
     R_haz = _R_pitch_down(np.radians(45.0))
-    for name, y in zip(HAZ_CAMERAS, (-hb, hb), strict=True):
-        g.add_fixed("rover", name, make_T(R_haz, [0.55, y, -0.55]))
+    haz_T = [make_T(R_haz, [0.55, y, -0.55]) for y in (-hb, hb)]
+    if errors is not None:
+        e = errors
+        half = 0.5 * np.asarray(e.mast_stereo_rotation_rad, dtype=np.float64)
+        own: list[Vec3] = [
+            (float(-half[0]), float(-half[1]), float(-half[2])),
+            (float(half[0]), float(half[1]), float(half[2])),
+        ]
+        mast_T = _moved(mast_T, e.mast_head_rotation_rad, e.mast_head_offset_m, own)
+        haz_T = _moved(haz_T, e.haz_rotation_rad, e.haz_offset_m)
+    for name, T in zip(MAST_CAMERAS, mast_T, strict=True):
+        g.add_fixed("tilt", name, T)
+    for name, T in zip(HAZ_CAMERAS, haz_T, strict=True):
+        g.add_fixed("rover", name, T)
     if rear_hazcams:
         R_z180 = np.diag([-1.0, -1.0, 1.0])
         for name, y in zip(REAR_HAZ_CAMERAS, (hb, -hb), strict=True):

@@ -19,6 +19,10 @@ through the scenario of the paper:
    front hazard pairs are imaged.
 4. **base_placement** (stops K+1 ..): short motions of 10-30 cm, imaged by the hazard pair.
 
+Calibration error (``rover.*_rotation_rad``, ``*_offset_m``, ``*_bias_rad``): the images come
+from the true rig at the true joint angles, while the traverse logs the calibrated rig and the
+encoders' angles (``pan_true_rad`` is the true angle, bias included), as on a rover.
+
 Every capture records the estimated pose with its covariance, the true pose, the true target pixel
 with its visibility, and the rendered range map. With drift, triangulation and pointing errors at
 zero, the target lands exactly (to ~1e-6 px) on the commanded pixel of every left mast image.
@@ -45,7 +49,7 @@ from rovertrack.geometry import apply, invert
 from rovertrack.sim.config import SimConfig, to_dict
 from rovertrack.sim.motion import drift_covariance, pose_on_ground, propagate_estimate
 from rovertrack.sim.path import obstacle_grid, plan_path, split_path
-from rovertrack.sim.rover import HAZ_CAMERAS, MAST_CAMERAS, default_rig
+from rovertrack.sim.rover import HAZ_CAMERAS, MAST_CAMERAS, RigErrors, default_rig
 from rovertrack.sim.scene import (
     POINTED_CAMERA,
     Scene,
@@ -82,14 +86,23 @@ class _Onboard:
     target_world_est: FloatArray
 
 
-def _rig_for(cfg: SimConfig) -> Rig:
+def _rig_for(cfg: SimConfig, *, true: bool = False) -> Rig:
+    """The calibrated rig (logged in the traverse), or the true one that takes the images."""
     r = cfg.rover
+    errors = RigErrors(
+        mast_head_rotation_rad=r.mast_head_rotation_rad,
+        mast_head_offset_m=r.mast_head_offset_m,
+        mast_stereo_rotation_rad=r.mast_stereo_rotation_rad,
+        haz_rotation_rad=r.haz_rotation_rad,
+        haz_offset_m=r.haz_offset_m,
+    )
     return default_rig(
         mast_baseline_m=r.mast_baseline_m,
         haz_baseline_m=r.haz_baseline_m,
         rear_hazcams=r.rear_hazcams,
         mast_size=(r.mast_width_px, r.mast_height_px),
         haz_size=(r.haz_width_px, r.haz_height_px),
+        errors=errors if true and errors != RigErrors() else None,
     )
 
 
@@ -106,6 +119,9 @@ class _Run:
 
         self.cfg = cfg
         self.rig = _rig_for(cfg)
+        self.rig_true = _rig_for(cfg, true=True)
+        r = cfg.rover
+        self.bias = {self.rig.pan_joint: r.pan_bias_rad, self.rig.tilt_joint: r.tilt_bias_rad}
         self.rng, self.rng_noise = stream(cfg, "scenario"), stream(cfg, "noise")
         self.scene = Scene(cfg)
         self.writer = TraverseWriter(
@@ -117,11 +133,7 @@ class _Run:
                 f"seed {cfg.seed}"
             ),
             image_bits=cfg.rover.image_bits,
-            provenance={
-                "generator": "rovertrack simulate",
-                "version": __version__,
-                "parameters": to_dict(cfg),
-            },
+            provenance=_provenance(cfg, self.scene),
             overwrite=overwrite,
         )
         self.frame = 0
@@ -199,8 +211,13 @@ class _Run:
         from rovertrack.sim.render import sun_direction
 
         rig, cfg = self.rig, self.cfg
-        actual = joints["actual"] if joints else {}
-        T_cams = {c: T_true @ rig.T_from_camera(c, joints=actual) for c in cams}
+        # The true rig at the true angles (the encoders' zero offsets added) takes the images.
+        actual = (
+            {k: v + self.bias.get(k, 0.0) for k, v in joints["actual"].items()} if joints else {}
+        )
+        if joints and not any(self.bias.values()):
+            actual = joints["actual"]
+        T_cams = {c: T_true @ self.rig_true.T_from_camera(c, joints=actual) for c in cams}
         renderer = self.scene.renderer_for_stop(stop, T_cams[cams[0]][:3, 3], target_world)
         sun = sun_direction(self.sun_azimuth, cfg.render.sun_elevation_rad)
         time_ns = round(stop * cfg.scenario.stop_interval_s * _NS) + self.frame * _NS
@@ -285,9 +302,74 @@ def _approach_stops(run: _Run) -> tuple[FloatArray, FloatArray]:
     return stops, yaws
 
 
-#: Top-level parameters added after traverses were first written, with the value that makes what
-#: was written before they existed (a manifest without the key was made with that value).
-_ADDED_KEYS: dict[str, Any] = {"noise_draw": 0}
+#: Parameters added after traverses were first written, with the value that makes what was
+#: written before they existed (a manifest without the key was made with that value).
+_ADDED_KEYS: dict[str, Any] = {
+    "noise_draw": 0,
+    "render": {
+        "albedo_source": "builtin",
+        "albedo_texel_m": 0.003,
+        "albedo_seed": 0,
+        "mipmap": True,
+        "haze": 0.0,
+    },
+    "terrain": {"rock_shapes": [1.0, 0.0, 0.0, 0.0]},
+    "rover": {
+        "mast_head_rotation_rad": [0.0, 0.0, 0.0],
+        "mast_head_offset_m": [0.0, 0.0, 0.0],
+        "mast_stereo_rotation_rad": [0.0, 0.0, 0.0],
+        "haz_rotation_rad": [0.0, 0.0, 0.0],
+        "haz_offset_m": [0.0, 0.0, 0.0],
+        "pan_bias_rad": 0.0,
+        "tilt_bias_rad": 0.0,
+    },
+    "scenario": {"designation_kind": "rock_face", "pebble_diameter_m": [0.05, 0.1]},
+}
+
+
+def _without_added(values: dict[str, Any], added: dict[str, Any]) -> dict[str, Any]:
+    """``values`` less the keys that hold their ``added`` value (recursively)."""
+    out = {}
+    for k, v in values.items():
+        a = added.get(k, _MISSING)
+        if isinstance(a, dict) and isinstance(v, dict):
+            out[k] = _without_added(v, a)
+        elif a is _MISSING or a != v:
+            out[k] = v
+    return out
+
+
+_MISSING = object()
+
+
+def _provenance(cfg: SimConfig, scene: Scene) -> dict[str, Any]:
+    """The traverse's provenance: the parameters (the keys added since the first traverses left
+    out at the value that reproduces those, so the default presets write the same manifest)
+    and, for photographic albedo, which photographs the seed picked."""
+    out: dict[str, Any] = {
+        "generator": "rovertrack simulate",
+        "version": __version__,
+        "parameters": _without_added(to_dict(cfg), _SCENE_FAMILY_KEYS),
+    }
+    sources = getattr(scene.renderer.textures, "sources", None)
+    if sources is not None:
+        out["albedo_photos"] = {"ground": list(sources[:2]), "rocks": sources[2]}
+    return out
+
+
+#: The scene-family keys, written to a manifest only where they differ from these values.
+_SCENE_FAMILY_KEYS = {k: v for k, v in _ADDED_KEYS.items() if k != "noise_draw"}
+
+
+def _with_added(stored: dict[str, Any], added: dict[str, Any]) -> dict[str, Any]:
+    """``stored`` with the keys it lacks from ``added`` (recursively)."""
+    out = dict(stored)
+    for k, v in added.items():
+        if k not in out:
+            out[k] = v
+        elif isinstance(v, dict) and isinstance(out[k], dict):
+            out[k] = _with_added(out[k], v)
+    return out
 
 
 def made_with(path: str | Path, cfg: SimConfig) -> bool:
@@ -308,7 +390,7 @@ def made_with(path: str | Path, cfg: SimConfig) -> bool:
     if not isinstance(stored, dict):
         return False
     # Keys added since, at the value that reproduces what was made before they existed.
-    return {**_ADDED_KEYS, **stored} == to_dict(cfg)
+    return _with_added(stored, _ADDED_KEYS) == to_dict(cfg)
 
 
 def simulate(

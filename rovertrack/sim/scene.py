@@ -41,14 +41,20 @@ class Scene:
         self.start_xy = -0.5 * sc.target_range_m * u
         self.target_rock_xy = 0.5 * sc.target_range_m * u
         self.goal_xy = self.target_rock_xy - sc.standoff_m * u
-        lo, hi = sc.target_rock_diameter_m
+        self.kind = sc.designation_kind
+        lo, hi = sc.pebble_diameter_m if self.kind == "pebble" else sc.target_rock_diameter_m
         self.target_rock_diameter_m = float(stream(cfg, "target").uniform(lo, hi))
         self.target_rock = (*self.target_rock_xy, self.target_rock_diameter_m)
+        # A ground designation has no target rock, and no rock within clear_radius_m of it.
+        ground = self.kind == "ground"
+        self._extra: list[tuple[float, ...]] = [] if ground else [self.target_rock]
+        clear = [self.start_xy, self.goal_xy] + ([self.target_rock_xy] if ground else [])
+        self._clear = np.stack(clear)
         self.terrain = make_terrain(
             cfg.terrain,
             stream(cfg, "terrain"),
-            clear_points_xy=np.stack([self.start_xy, self.goal_xy]),
-            extra_rocks=[self.target_rock],
+            clear_points_xy=self._clear,
+            extra_rocks=self._extra,
         )
         self.renderer = Renderer(self.terrain, cfg.render)
         self._occluded: dict[int, Any] = {}
@@ -72,8 +78,8 @@ class Scene:
         terrain = make_terrain(
             self._cfg.terrain,
             stream(self._cfg, "terrain"),
-            clear_points_xy=np.stack([self.start_xy, self.goal_xy]),
-            extra_rocks=[self.target_rock, (p[0], p[1], diameter)],
+            clear_points_xy=self._clear,
+            extra_rocks=[*self._extra, (p[0], p[1], diameter)],
         )
         return Renderer(terrain, self._cfg.render)
 
@@ -93,34 +99,71 @@ def stream(cfg: SimConfig, which: str) -> np.random.Generator:
 
 
 def choose_target(scene: Scene, rig: Rig, T_world_from_rover: FloatArray) -> FloatArray:
-    """A point on the target rock's face seen from the start: the ray from the mast's position
-    towards 60 % of the rock's height, where it hits the rock."""
+    """The designated point, seen from the start, for the scenario's ``designation_kind``.
+
+    ``rock_face`` and ``pebble``: where the ray from the mast's position towards 60 % of the
+    rock's height hits the rock. ``rock_top``: on the rock, ``_TOP_MARGIN_M`` (at most 15 % of
+    its height) below its silhouette on the vertical through its centre. ``ground``: the ground
+    at the target position (which no rock covers).
+    """
     from rovertrack.pointing import point_camera
 
     rocks = scene.terrain.rocks
-    k = int(np.argmin(np.linalg.norm(rocks.centres[:, :2] - scene.target_rock_xy, axis=1)))
-    xy = rocks.centres[k, :2]
+    ground = scene.kind == "ground"
+    if ground:
+        k, xy = -1, np.asarray(scene.target_rock_xy, dtype=np.float64)
+    else:
+        k = int(np.argmin(np.linalg.norm(rocks.centres[:, :2] - scene.target_rock_xy, axis=1)))
+        xy = rocks.centres[k, :2]
     base_z = float(scene.ground_z(xy[None, :])[0])
     above = np.array([[xy[0], xy[1], base_z - 10.0]])
     down_m, _, _ = scene.renderer.cast(above, np.array([[0.0, 0.0, 1.0]]))
     top_z = base_z - 10.0 + float(down_m[0]) if np.isfinite(down_m[0]) else base_z
-    aim = np.array([xy[0], xy[1], base_z + 0.6 * (top_z - base_z)])
+    aim = np.array([xy[0], xy[1], base_z + (0.0 if ground else 0.6) * (top_z - base_z)])
     aim_rover = apply(invert(T_world_from_rover), aim)
     res = point_camera(rig, POINTED_CAMERA, aim_rover)
     if res.status != "ok":
-        msg = f"the target rock at {aim.round(2).tolist()} cannot be pointed at: {res.reason}"
+        msg = f"the target at {aim.round(2).tolist()} cannot be pointed at: {res.reason}"
         raise SimulationError(msg)
     T_w_cam = T_world_from_rover @ rig.T_from_camera(POINTED_CAMERA, joints=res.joints())
     origin = T_w_cam[:3, 3]
+    if scene.kind == "rock_top":
+        aim = _below_silhouette(scene, origin, xy, base_z, top_z, k + 1)
     d = aim - origin
     rng_m, _, material = scene.renderer.cast(origin[None, :], (d / np.linalg.norm(d))[None, :])
-    if not np.isfinite(rng_m[0]) or int(material[0]) != k + 1:
+    hit = origin + rng_m[0] * d / np.linalg.norm(d)
+    hidden = not np.isfinite(rng_m[0]) or int(material[0]) != k + 1
+    if ground and not hidden:
+        hidden = float(np.linalg.norm(hit - aim)) > 0.02
+    if hidden:
+        what = "ground" if ground else f"rock {k + 1}"
         msg = (
-            f"the target rock at {aim.round(2).tolist()} is hidden from the start (the ray hits "
-            f"material {int(material[0])}, not rock {k + 1}); try another seed"
+            f"the target at {aim.round(2).tolist()} is hidden from the start (the ray hits "
+            f"material {int(material[0])}, not {what}); try another seed"
         )
         raise SimulationError(msg)
-    return np.asarray(origin + rng_m[0] * d / np.linalg.norm(d), dtype=np.float64)
+    return np.asarray(hit, dtype=np.float64)
+
+
+_TOP_MARGIN_M = 0.03
+
+
+def _below_silhouette(
+    scene: Scene, origin: FloatArray, xy: FloatArray, base_z: float, top_z: float, material: int
+) -> FloatArray:
+    """A point on the vertical through the rock's centre whose ray from ``origin`` meets the
+    rock just below its silhouette (the highest such ray, lowered by the margin)."""
+    height = base_z - top_z
+    f = np.linspace(0.2, 1.6, 561)
+    pts = np.column_stack([np.full((len(f), 2), xy), base_z - f * height])
+    d = pts - origin
+    _, _, mat = scene.renderer.cast(np.tile(origin, (len(f), 1)), d)
+    on = np.flatnonzero(mat == material)
+    if on.size == 0:
+        return np.asarray(pts[0], dtype=np.float64)
+    margin = min(_TOP_MARGIN_M, 0.15 * height) / max(height, 1e-9)
+    f_aim = max(f[on[-1]] - margin, f[on[0]])
+    return np.array([xy[0], xy[1], base_z - f_aim * height])
 
 
 def target_truth(

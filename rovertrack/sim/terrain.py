@@ -26,6 +26,7 @@ of the rocks; ``material`` is 0 for ground and ``i + 1`` for rock ``i``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -85,6 +86,9 @@ class TerrainConfig:
         Side of the far field over the field's side (>= 1).
     horizon_rise_m : float
         How much the outer half of the far field rises towards its edge.
+    rock_shapes : (float, float, float, float)
+        Weights of the rock shapes round, slab, block, buried
+        (:data:`~rovertrack.sim.rocks.ROCK_SHAPES`); (1, 0, 0, 0) is round rocks only.
     """
 
     size_m: float = 20.0
@@ -100,6 +104,7 @@ class TerrainConfig:
     far_resolution_m: float = 0.1
     far_field_factor: float = 3.0
     horizon_rise_m: float = 2.0
+    rock_shapes: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         def num(key: str, **bounds: Any) -> float:
@@ -118,6 +123,13 @@ class TerrainConfig:
         far = num("far_resolution_m", low=res, high=size)
         num("far_field_factor", low=1.0)
         num("horizon_rise_m", low=0.0)
+        w = self.rock_shapes
+        if len(w) != 4 or any(not math.isfinite(x) or x < 0 for x in w) or sum(w) <= 0:
+            msg = (
+                "TerrainConfig.rock_shapes: expected 4 weights >= 0 (round, slab, block, "
+                f"buried), not all 0, got {list(w)!r}"
+            )
+            raise ConfigError(msg)
         del far
         cells = size / res
         if abs(cells - round(cells)) > 1e-6 * max(cells, 1.0):
@@ -385,7 +397,9 @@ def make_terrain(
     frac = np.concatenate([extra[:, 3] / extra[:, 2], np.full(len(d), np.nan)])
     z_at = grid_z(heights, o, res, rock_xy)
     z_at = np.where(np.isnan(z_at), grid_z(far_heights, far_o, far, rock_xy), z_at)
-    rocks, rock_v, rock_t, rock_of = build_rocks(rock_xy, z_at, rock_d, rng, height_fraction=frac)
+    rocks, rock_v, rock_t, rock_of = build_rocks(
+        rock_xy, z_at, rock_d, rng, height_fraction=frac, shape_weights=cfg.rock_shapes
+    )
 
     # One mesh: field, far field (a skirt under the field), rocks.
     near_v = np.column_stack([nx.ravel(), ny.ravel(), heights.ravel()])
