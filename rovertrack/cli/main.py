@@ -42,6 +42,11 @@ _COMMANDS: dict[str, tuple[str, str, str]] = {
         "init",
         "Write a traverse template (manifest and table header) from a rover description.",
     ),
+    "navigate": (
+        "rovertrack.cli.navigation",
+        "navigate",
+        "Per stop: the traversability map and the drive arc chosen against the one driven.",
+    ),
     "point": ("rovertrack.cli.pointing", "point", "Exact mast pointing: pan/tilt onto a pixel."),
     "report": (
         "rovertrack.cli.pipeline",
