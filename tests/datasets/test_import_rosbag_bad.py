@@ -252,3 +252,20 @@ def test_stops_from_a_topic_and_stages_from_the_map(
     assert [c.stop for c in got] == [c.stop for c in ref.captures]
     want = {0: "panorama", 1: "approach", 2: "handoff", 3: "handoff"}
     assert [c.stage for c in got] == [want[c.frame] for c in ref.captures]
+
+
+def test_a_changed_camera_info_gives_per_capture_models(
+    tiny: Path, events: list[Event], tmp_path: Path
+) -> None:
+    i = _images(events, "/hazcam_front_left/camera_info")[1]
+    k = np.array(events[i].msg.k, dtype=float)
+    k[0] *= 1.01  # the focal length changes (a refocus, a new calibration)
+    result = _import(tiny, _replace(events, i, k=k), tmp_path)
+    tr = open_traverse(result.path)
+    with_model = [(c.frame, c.camera) for c in tr.captures if c.model is not None]
+    assert with_model == [(3, "hazcam_front_left")]
+    cap = next(c for c in tr.captures if c.model is not None)
+    model: Any = tr.camera_model(cap)
+    assert model.fx == pytest.approx(k[0], rel=1e-15) and model.frame == "rover"
+    first: Any = tr.rig.cameras["hazcam_front_left"]
+    assert first.fx == pytest.approx(k[0] / 1.01, rel=1e-15)

@@ -82,7 +82,7 @@ def simulate_opencv(out: Path, overrides: tuple[str, ...] = ()) -> Path:
 
     rig_for = scenario._rig_for
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(scenario, "_rig_for", lambda cfg: opencv_rig(rig_for(cfg)))
+        mp.setattr(scenario, "_rig_for", lambda *a, **kw: opencv_rig(rig_for(*a, **kw)))
         scenario.simulate(load_config("small", overrides=overrides), out)
     return out
 
