@@ -1,22 +1,14 @@
 """Import a traverse from ROS 1 / ROS 2 bags (``rosbags``; no ROS installation needed).
 
 :func:`import_rosbag` reads the bags once (:func:`~.rosbag_read.read_bags`), builds the rig
-from /tf_static, /tf and the first CameraInfo of each camera (:func:`~.rosbag_rig.bag_rig`),
-then:
-
-* frames: every camera's images in stamp order; an image joins the current frame when it is
-  within ``pairing.tolerance_s`` of the frame's first image and its camera is not in the frame
-  yet. A frame's captures share its first image's stamp (``time_ns``);
-* poses and joints at a frame's time: interpolated between the messages around it when both
-  lie within ``pairing.pose_tolerance_s`` (linear; rotations along the shortest arc), else
-  the nearest within it; the covariance is the nearer message's (see
-  :func:`~.rosbag_msgs.cov_right_from_ros`); the true pose likewise, when given;
-* stops: from ``stops.topic`` (the last index at or before each frame), else where the
-  odometry stands still (speed under ``stops.speed_mps`` and turn rate under
-  ``stops.rate_radps`` for at least ``stops.min_duration_s``); a frame taken while moving is
-  a stop of its own (listed in the notes);
-* stages: ``stages`` of the map, else the rule of :func:`rule_stages`;
-* a camera whose CameraInfo changes gets per-capture models (rover frame) from then on.
+from /tf_static, /tf, /joint_states and the first CameraInfo of each camera
+(:func:`~.rosbag_rig.bag_rig`), groups the images into frames (:func:`group_images`), takes
+each frame's pose, covariance and joint angles (interpolated between the messages around it
+within ``pairing.pose_tolerance_s``, else the nearest), its stop (a stop topic, else
+:func:`still_intervals` of the odometry) and its stage (the map's, else :func:`rule_stages`),
+then decodes the images again and writes them. A camera whose CameraInfo changes gets
+per-capture models from then on. The rules, MAP.yaml and the frame conventions are in
+``docs/dataset-format.md`` ("Importing ROS bags").
 
 The traverse is written into a hidden folder beside OUT and renamed into place: it appears
 whole or not at all. Bad input raises :class:`~rovertrack.errors.DatasetError` naming the bag,

@@ -92,9 +92,13 @@ class BagContents:
 
 
 def _open(bags: Sequence[str | os.PathLike[str]]) -> Any:
-    from rosbags.highlevel import AnyReader, AnyReaderError
-    from rosbags.rosbag1 import ReaderError as Ros1Error
-    from rosbags.rosbag2 import ReaderError as Ros2Error
+    try:
+        from rosbags.highlevel import AnyReader, AnyReaderError
+        from rosbags.rosbag1 import ReaderError as Ros1Error
+        from rosbags.rosbag2 import ReaderError as Ros2Error
+    except ModuleNotFoundError as err:
+        msg = "reading ROS bags needs the rosbags library: pip install 'rovertrack[ros]'"
+        raise DatasetError(msg) from err
 
     paths = [Path(b) for b in bags]
     for p in paths:
