@@ -269,3 +269,31 @@ def test_a_changed_camera_info_gives_per_capture_models(
     assert model.fx == pytest.approx(k[0], rel=1e-15) and model.frame == "rover"
     first: Any = tr.rig.cameras["hazcam_front_left"]
     assert first.fx == pytest.approx(k[0] / 1.01, rel=1e-15)
+
+
+def test_two_bags_read_together(tiny: Path, events: list[Event], tmp_path: Path) -> None:
+    images = [e for e in events if "image_raw" in e.topic or "camera_info" in e.topic]
+    rest = [e for e in events if e not in images]
+    bags = [write_bag(images, tmp_path / "cams", "ros2"), write_bag(rest, tmp_path / "nav", "ros2")]
+    (tmp_path / "map.yaml").write_text(yaml.safe_dump(bag_map(tiny)))
+    result = import_rosbag(tmp_path / "out", bags, bag_map=tmp_path / "map.yaml")
+    one = _import(tiny, events, tmp_path / "one")
+    a, b = open_traverse(result.path), open_traverse(one.path)
+    assert [(c.frame, c.camera, c.stop, c.stage) for c in a.captures] == [
+        (c.frame, c.camera, c.stop, c.stage) for c in b.captures
+    ]
+
+
+def test_cli_skip_bad_lists_what_it_left_out(
+    tiny: Path, events: list[Event], tmp_path: Path
+) -> None:
+    bad = _replace(events, _images(events, "/mast_right/image_raw")[1], encoding="yuv422")
+    bag = write_bag(bad, tmp_path / "bag", "ros2")
+    (tmp_path / "map.yaml").write_text(yaml.safe_dump(bag_map(tiny)))
+    res = CliRunner().invoke(cli, ["import", "rosbag", str(tmp_path / "out"), str(bag),
+                                   "--map", str(tmp_path / "map.yaml"), "--skip-bad"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    lines = res.output.splitlines()
+    assert lines[0] == f"wrote {tmp_path / 'out'}: 4 frames, 7 images from 1 bag"
+    assert lines[1].startswith("skipped: bag: topic /mast_right/image_raw: message 1: encoding")
+    assert lines[2].startswith("affected: frame 1: no mast_right image (bag: topic /mast_right")

@@ -190,3 +190,32 @@ def test_the_documented_example_map_reads() -> None:
     assert m.stages == {0: "panorama", 1: "approach", 9: "handoff", 11: "base_placement"}
     assert (m.pose_topic, m.truth_topic, m.tf_topic) == ("/odom", "/ground_truth", "/tf")
     assert m.designation == (0, "mast_left", 511.5, 380.25)
+
+
+def test_group_images_by_stamp() -> None:
+    from rovertrack.datasets.importers.rosbag import group_images
+    from rovertrack.datasets.importers.rosbag_read import ImageRef
+
+    ms = 1_000_000
+    refs = [
+        ImageRef("left", 0, ""), ImageRef("right", 10 * ms, ""),  # a pair, 10 ms apart
+        ImageRef("left", 20 * ms, ""),  # the same camera again: a new frame
+        ImageRef("right", 200 * ms, ""),  # too late for that frame
+    ]  # fmt: skip
+    frames = group_images(refs[::-1], 50 * ms)
+    assert [[(r.camera, r.stamp_ns // ms) for r in f] for f in frames] == [
+        [("left", 0), ("right", 10)], [("left", 20)], [("right", 200)],
+    ]  # fmt: skip
+
+
+def test_still_intervals() -> None:
+    from rovertrack.datasets.importers.rosbag import still_intervals
+
+    s = 1_000_000_000
+    xs = [0.0, 0.0, 0.0, 0.0, 1.0, 2.0, 2.0, 2.0, 2.0005, 2.001]  # still, drive, still, creep
+    poses = [(i * s, make_T(np.eye(3), [x, 0.0, 0.0]), None) for i, x in enumerate(xs)]
+    got = still_intervals(poses, speed_mps=0.01, rate_radps=0.01, min_duration_s=2.0)
+    assert got == [(0, 3 * s), (5 * s, 9 * s)]  # the creep at 0.5 mm/s is still
+    turn = [(i * s, make_T(R_from_rotvec([0.0, 0.0, 0.1 * i]), np.zeros(3)), None)
+            for i in range(5)]  # fmt: skip
+    assert still_intervals(turn, speed_mps=0.01, rate_radps=0.01, min_duration_s=1.0) == []
