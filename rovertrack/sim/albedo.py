@@ -2,8 +2,8 @@
 
 :class:`PhotoTextureSet` is the renderer's texture when ``render.albedo_source`` is not
 ``builtin``: ``skimage`` takes the regolith-like photographs scikit-image ships (``moon``,
-``gravel``; no download), a folder takes every PNG / TIFF / PDS3 IMG image in it (read by
-:func:`rovertrack.datasets.images.read_image`). Each photograph is made an albedo texture by
+``gravel``; no download), a folder takes every PNG / TIFF / PDS3 IMG image in it and its
+subfolders (:func:`rovertrack.datasets.images.read_image`). Each photograph is made a texture by
 :func:`albedo_texture`: the most homogeneous square window (no sky, no hardware), resized to a
 power of two, high-passed and contrast-normalised (less a large Gaussian blur, divided by the
 local standard deviation: illumination gradients and shading go), softly clipped, and blended
@@ -146,7 +146,7 @@ def load_photos(source: str) -> list[tuple[str, NDArray[np.float32]]]:
         msg = f"render.albedo_source: {source!r} is neither 'builtin', 'skimage' nor a folder"
         raise ConfigError(msg)
     files = sorted(
-        p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS
+        p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS
     )
     if not files:
         msg = (
@@ -157,7 +157,7 @@ def load_photos(source: str) -> list[tuple[str, NDArray[np.float32]]]:
     photos = []
     for p in files:
         try:
-            photos.append((p.name, _grey(read_image(p), str(p))))
+            photos.append((str(p.relative_to(folder)), _grey(read_image(p), str(p))))
         except (DatasetError, ShapeError) as err:
             msg = f"render.albedo_source: {err}"
             raise ConfigError(msg) from err

@@ -54,7 +54,7 @@ class Scene:
             cfg.terrain,
             stream(cfg, "terrain"),
             clear_points_xy=self._clear,
-            extra_rocks=self._extra,
+            extra_rocks=self._extra or None,
         )
         self.renderer = Renderer(self.terrain, cfg.render)
         self._occluded: dict[int, Any] = {}
