@@ -3,16 +3,43 @@
 from __future__ import annotations
 
 import json
+import sys
+import time
 from pathlib import Path
 
 import click
 
 
+class _Progress:
+    """``progress(rows, fraction)`` for validate: ``TRAVERSE: 12000 rows (45 %), 20 s left`` on
+    stderr, redrawn in place on a terminal, a line every 5 s elsewhere."""
+
+    def __init__(self, name: str) -> None:
+        self.name, self.tty = name, sys.stderr.isatty()
+        self.start = self.last = time.monotonic()
+
+    def __call__(self, rows: int, fraction: float) -> None:
+        now, done = time.monotonic(), fraction >= 1.0
+        if not done and now - self.last < (0.2 if self.tty else 5.0):
+            return
+        self.last = now
+        left = (now - self.start) * (1.0 - fraction) / fraction if fraction > 0 else 0.0
+        text = f"{self.name}: {rows} rows checked ({100 * fraction:.0f} %)"
+        text += f", {now - self.start:.0f} s" if done else f", {left:.0f} s left"
+        end = "\n" if done or not self.tty else ""
+        click.echo(("\r" if self.tty else "") + text + end, err=True, nl=False)
+
+
 @click.command()
 @click.argument("traverse", type=click.Path(exists=True, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+@click.option(
+    "--progress/--no-progress",
+    default=None,
+    help="Rows checked and time left on stderr (default: when stderr is a terminal).",
+)
 @click.pass_context
-def validate(ctx: click.Context, traverse: Path, as_json: bool) -> None:
+def validate(ctx: click.Context, traverse: Path, as_json: bool, progress: bool | None) -> None:
     """Check a traverse: schema, files, image sizes and bits, poses, times.
 
     TRAVERSE is the folder (or its traverse.yaml). Prints every problem, one per line (file,
@@ -33,7 +60,8 @@ def validate(ctx: click.Context, traverse: Path, as_json: bool) -> None:
         why = f"{MANIFEST_NAME} is not a regular file" if exists else f"no {MANIFEST_NAME} in it"
         msg = f"{traverse}: not a traverse ({why})"
         raise DatasetError(msg)
-    report = validate_traverse(traverse)
+    show = sys.stderr.isatty() if progress is None else progress
+    report = validate_traverse(traverse, progress=_Progress(str(traverse)) if show else None)
     if as_json:
         click.echo(json.dumps(report.to_dict(), indent=2))
     else:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import csv
 import io
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +29,7 @@ from rovertrack.datasets.schema import (
     MANIFEST_NAME,
     Capture,
     DesignationSpec,
+    PathResolver,
     RangeSpec,
     RowParser,
     Sink,
@@ -39,7 +40,7 @@ from rovertrack.datasets.schema import (
 from rovertrack.errors import DatasetError, RovertrackError
 from rovertrack.fileio import open_input, reason
 
-__all__ = ["Loaded", "load", "strip_root"]
+__all__ = ["Loaded", "iter_captures", "load", "strip_root"]
 
 
 def strip_root(text: str, root: Path) -> str:
@@ -171,62 +172,89 @@ def _load_manifest(loaded: Loaded, report: Sink) -> None:
             report(where, f"expected 3 finite numbers (m), got {target['position_world_m']}")
 
 
-def _load_table(loaded: Loaded, report: Sink) -> None:
+def iter_captures(
+    loaded: Loaded, report: Sink, progress: Callable[[int, int, int], None] | None = None
+) -> Iterator[tuple[Capture, int]]:
+    """Parse ``captures.csv`` row by row: each good row's :class:`Capture` and its line.
+
+    The table is streamed (never held in memory whole), so a caller that does not keep the
+    captures reads a table of any length in constant memory. Problems go to ``report``: a bad
+    header (nothing is yielded), bad cells, a ``(frame, camera)`` pair seen before and, once
+    the table is read, a designation naming no capture. ``capture.index`` counts the yielded
+    captures. ``progress(rows_read, bytes_read, bytes_total)`` is called every 1000 rows and
+    once at the end.
+    """
     manifest, root = loaded.manifest, loaded.root
     if manifest is None or not isinstance(manifest.get("captures"), str):
         return
-    path = path_problem(root, manifest["captures"])
+    name = manifest["captures"]
+    path = path_problem(root, name)
     if isinstance(path, str):
         report(f"{MANIFEST_NAME}: captures", path)
         return
     try:
-        text = _read_all(path).decode("utf-8-sig")
-    except (OSError, UnicodeDecodeError) as err:
-        why = reason(err) if isinstance(err, OSError) else strip_root(str(err), root)
-        report(manifest["captures"], f"cannot read the file ({why})")
+        raw = open_input(path)
+    except OSError as err:
+        report(name, f"cannot read the file ({reason(err)})")
         return
-    name = manifest["captures"]
-    rows = csv.reader(io.StringIO(text, newline=""))
-    try:
-        header = [h.strip() for h in next(rows, [])]
-        missing = [c for c in COLUMNS if c not in header]
-        unknown = [c for c in header if c not in COLUMNS]
-        dup = sorted({c for c in header if header.count(c) > 1})
-        if missing or unknown or dup:
-            what = "; ".join(
-                f"{label} {', '.join(cols)}"
-                for label, cols in (("missing", missing), ("unknown", unknown), ("repeated", dup))
-                if cols
-            )
-            report(f"{name}: line 1", f"header: {what} (expected columns: {','.join(COLUMNS)})")
-            return
+    with raw, io.TextIOWrapper(raw, encoding="utf-8-sig", newline="") as text:
+        total = os.fstat(raw.fileno()).st_size
+        rows = csv.reader(text)
         seen: dict[tuple[int, str], int] = {}
         bad_rows: set[tuple[str, str]] = set()
-        for cells_list in rows:
-            line = rows.line_num
-            if not cells_list:
-                continue
-            if len(cells_list) != len(header):
-                n = len(cells_list)
-                report(f"{name}: line {line}", f"expected {len(header)} cells, got {n}")
-                continue
-            cells = {h: c.strip() for h, c in zip(header, cells_list, strict=True)}
-            where = f"{name}: line {line}"
-            parser = RowParser(cells, where, report, root)
-            cap = parser.capture(len(loaded.captures), loaded.rig)
-            if cap is None:  # a bad row still names its capture (no cascade of problems)
-                bad_rows.add((cells["frame"], cells["camera"]))
-                continue
-            key = (cap.frame, cap.camera)
-            if key in seen:
-                report(where, f"frame {cap.frame}, camera {cap.camera} repeats line {seen[key]}")
-                continue
-            seen[key] = line
-            loaded.captures.append(cap)
-            loaded.lines.append(line)
-    except csv.Error as err:
-        report(f"{name}: line {rows.line_num}", f"malformed CSV: {err}")
-        return
+        resolver = PathResolver(root)
+        n = 0
+        try:
+            header = [h.strip() for h in next(rows, [])]
+            missing = [c for c in COLUMNS if c not in header]
+            unknown = [c for c in header if c not in COLUMNS]
+            dup = sorted({c for c in header if header.count(c) > 1})
+            if missing or unknown or dup:
+                what = "; ".join(
+                    f"{label} {', '.join(cols)}"
+                    for label, cols in (
+                        ("missing", missing),
+                        ("unknown", unknown),
+                        ("repeated", dup),
+                    )
+                    if cols
+                )
+                report(f"{name}: line 1", f"header: {what} (expected columns: {','.join(COLUMNS)})")
+                return
+            for count, cells_list in enumerate(rows, 1):
+                line = rows.line_num
+                if progress is not None and count % 1000 == 0 and raw.tell() < total:
+                    progress(count, raw.tell(), total)
+                if not cells_list:
+                    continue
+                if len(cells_list) != len(header):
+                    k = len(cells_list)
+                    report(f"{name}: line {line}", f"expected {len(header)} cells, got {k}")
+                    continue
+                cells = {h: c.strip() for h, c in zip(header, cells_list, strict=True)}
+                where = f"{name}: line {line}"
+                cap = RowParser(cells, where, report, root, resolver).capture(n, loaded.rig)
+                if cap is None:  # a bad row still names its capture (no cascade of problems)
+                    bad_rows.add((cells["frame"], cells["camera"]))
+                    continue
+                key = (cap.frame, cap.camera)
+                if key in seen:
+                    report(
+                        where, f"frame {cap.frame}, camera {cap.camera} repeats line {seen[key]}"
+                    )
+                    continue
+                seen[key] = line
+                n += 1
+                yield cap, line
+        except csv.Error as err:
+            report(f"{name}: line {rows.line_num}", f"malformed CSV: {err}")
+            return
+        except (OSError, UnicodeDecodeError) as err:
+            why = reason(err) if isinstance(err, OSError) else strip_root(str(err), root)
+            report(name, f"cannot read the file ({why})")
+            return
+        if progress is not None:
+            progress(rows.line_num - 1, total, total)
     des = loaded.designation
     if des is None or (str(des.frame), des.camera) in bad_rows:
         return
@@ -237,8 +265,12 @@ def _load_table(loaded: Loaded, report: Sink) -> None:
         )
 
 
-def load(path: str | os.PathLike[str], report: Sink) -> Loaded:
-    """Parse a traverse, sending every problem found to ``report`` (which may raise)."""
+def load(path: str | os.PathLike[str], report: Sink, *, captures: bool = True) -> Loaded:
+    """Parse a traverse, sending every problem found to ``report`` (which may raise).
+
+    With ``captures=False`` only the manifest (and the rig) is read; the caller streams the
+    table with :func:`iter_captures` (as :func:`rovertrack.datasets.validate_traverse` does).
+    """
     root = Path(path)
     if root.name == MANIFEST_NAME and root.is_file():
         root = root.parent
@@ -247,5 +279,8 @@ def load(path: str | os.PathLike[str], report: Sink) -> Loaded:
         report(str(root), "not a traverse folder (no such directory)")
         return loaded
     _load_manifest(loaded, report)
-    _load_table(loaded, report)
+    if captures:
+        for cap, line in iter_captures(loaded, report):
+            loaded.captures.append(cap)
+            loaded.lines.append(line)
     return loaded

@@ -20,6 +20,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from importlib import resources
@@ -34,7 +35,6 @@ from rovertrack.calib.base import FloatArray
 from rovertrack.calib.rig import Rig
 from rovertrack.configvalues import add_number_resolver
 from rovertrack.errors import DatasetError
-from rovertrack.geometry import T_from_q_wxyz_t
 
 __all__ = [
     "CAPTURES_NAME",
@@ -331,6 +331,45 @@ def path_problem(root: Path, rel: Any) -> Path | str:
     return target
 
 
+class PathResolver:
+    """:func:`path_problem` for many paths of one traverse, resolving each folder once.
+
+    ``resolver(rel)`` is ``path_problem(root, rel)``; the real path of each folder a path
+    names is remembered, so a path costs one ``lstat`` (is its last part a symbolic link?)
+    instead of one per component. For reading one table: folders changed meanwhile are not
+    seen.
+    """
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self._base: str | None = None
+        self._dirs: dict[tuple[str, ...], str] = {}
+
+    def __call__(self, rel: Any) -> Path | str:
+        if not isinstance(rel, str) or not rel.strip() or "\\" in rel or "\x00" in rel:
+            return path_problem(self.root, rel)
+        parts = [p for p in rel.split("/") if p and p != "."]  # as PurePosixPath splits it
+        if rel.startswith("/") or (len(rel) > 1 and rel[1] == ":") or ".." in parts or not parts:
+            return path_problem(self.root, rel)
+        try:
+            if self._base is None:
+                self._base = str(self.root.resolve())
+            key = tuple(parts[:-1])
+            folder = self._dirs.get(key)
+            if folder is None:
+                folder = str(Path(self._base, *key).resolve())
+                self._dirs[key] = folder
+        except (OSError, RuntimeError):  # a symbolic-link loop: say it as path_problem does
+            return path_problem(self.root, rel)
+        target = os.path.join(folder, parts[-1])
+        if os.path.islink(target):  # rare: resolve it the slow way
+            return path_problem(self.root, rel)
+        base = self._base
+        if target != base and not target.startswith(base.rstrip(os.sep) + os.sep):
+            return path_problem(self.root, rel)
+        return Path(target)
+
+
 def resolve_inside(root: Path, rel: Any, where: str) -> Path:
     """:func:`path_problem`'s file, or a :class:`DatasetError` ``"<where>: <problem>"``.
 
@@ -360,11 +399,35 @@ def _cut(cell: str) -> str:
     return text if len(text) <= 40 else text[:37] + "..."
 
 
+def _T_from_unit_q(q_wxyz: list[float], t: list[float], norm: float) -> FloatArray:
+    """:func:`~rovertrack.geometry.T_from_q_wxyz_t` of a checked, finite quaternion of norm
+    ``norm`` (its formula, in Python floats: a table row costs a few microseconds, not 80)."""
+    w, x, y, z = (c / norm for c in q_wxyz)
+    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return np.array(
+        [
+            [1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy), t[0]],
+            [2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx), t[1]],
+            [2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy), t[2]],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
 class RowParser:
     """Parses the cells of one row; every problem goes to the sink, ``ok`` says if none."""
 
-    def __init__(self, cells: dict[str, str], where: str, report: Sink, root: Path) -> None:
+    def __init__(
+        self,
+        cells: dict[str, str],
+        where: str,
+        report: Sink,
+        root: Path,
+        resolver: PathResolver | None = None,
+    ) -> None:
         self.cells, self.where, self.report, self.root = cells, where, report, root
+        self.resolve = resolver or PathResolver(root)  # one per table: folders resolved once
         self.ok = True
 
     def bad(self, column: str, message: str) -> None:
@@ -412,7 +475,7 @@ class RowParser:
         cell = self.cells[name]
         if not cell and not required:
             return None
-        problem = path_problem(self.root, cell)
+        problem = self.resolve(cell)
         if isinstance(problem, str):
             self.bad(name, problem)
         return cell
@@ -425,15 +488,15 @@ class RowParser:
         if not required and len(given) < len(names):
             self.bad(f"{prefix}_*", f"give all of {', '.join(names)} or none of them")
             return None
-        v = np.array([self.number(n, required=True) for n in names])
-        if not np.all(np.isfinite(v)):
+        v = [self.number(n, required=True) for n in names]
+        if not all(map(math.isfinite, v)):
             return None
-        norm = float(np.linalg.norm(v[3:]))
+        norm = math.sqrt(sum(q * q for q in v[3:]))
         if abs(norm - 1.0) > QUATERNION_TOL:
             cols = f"{prefix}_qw..{prefix}_qz"
             self.bad(cols, f"expected a unit quaternion (w, x, y, z), its norm is {norm:.6g}")
             return None
-        return _readonly(T_from_q_wxyz_t(v[3:] / norm, v[:3]))
+        return _readonly(_T_from_unit_q(v[3:], v[:3], norm))
 
     def covariance(self, name: str) -> FloatArray | None:
         cell = self.cells[name]

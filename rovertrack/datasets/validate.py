@@ -192,8 +192,8 @@ class _Checker:
             self.error(cap, err)
             size = None
         if cap.model is None:  # a bad per-capture model is reported above
-            try:  # what placing the rig's camera needs (the joint angles), not the model
-                t.rig.T_from_camera(cap.camera, None, t._joint_values(cap))
+            try:  # what placing the rig's camera needs (finite joint angles), not the model
+                t._joint_values(cap)
             except RovertrackError as err:
                 self.error(cap, err)
         if size is not None:
@@ -408,14 +408,12 @@ def validate_traverse(
 
     loaded = load(path, collect, captures=False)
     check = _Checker(loaded, problems, quick=quick)
-    rows = [0]
 
-    def on_bytes(done: int, total: int) -> None:
+    def on_bytes(rows: int, done: int, total: int) -> None:
         if progress is not None:
-            progress(rows[0], done / total if total > 0 else 1.0)
+            progress(rows, done / total if total > 0 else 1.0)
 
     for cap, line in iter_captures(loaded, collect, on_bytes):
-        rows[0] = line - 1
         check.row(cap, line)
     problems.extend(check.files)
     problems.extend(check.ordering)

@@ -253,3 +253,97 @@ def test_problem_format() -> None:
     r = ValidationReport(Path("t"), [Problem("x", "y"), Problem("z", "w")])
     assert not r.ok
     assert r.format() == "x: y\nz: w"
+
+
+# ------------------------------------------------------------------------------ long tables
+def _repeat_rows(path: Path, times: int) -> int:
+    """Repeat captures.csv's rows ``times`` times with later times and frames (images shared)."""
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    ti, fi = header.index("time_ns"), header.index("frame")
+    body = [row.split(",") for row in lines[1:] if row]
+    t_span = max(int(r[ti]) for r in body) + 1
+    f_span = max(int(r[fi]) for r in body) + 1
+    out = [lines[0]]
+    for k in range(times):
+        for r in body:
+            r2 = list(r)
+            r2[ti], r2[fi] = str(int(r[ti]) + k * t_span), str(int(r[fi]) + k * f_span)
+            out.append(",".join(r2))
+    path.write_text("\n".join(out) + "\n")
+    return len(out) - 1
+
+
+def test_a_long_table_streams_with_progress(traverse: Path) -> None:
+    n = _repeat_rows(traverse / "captures.csv", 300)  # 2700 rows naming 9 images
+    seen: list[tuple[int, float]] = []
+    report = validate_traverse(traverse, progress=lambda rows, f: seen.append((rows, f)))
+    assert report.ok, report.format()[:500]
+    assert (report.n_captures, report.n_frames) == (n, 3 * 300)
+    fractions = [f for _, f in seen]
+    assert len(seen) >= 3 and fractions == sorted(fractions) and fractions[-1] == 1.0
+    assert seen[-1][0] == n and all(0 < f <= 1 for f in fractions)
+
+
+def test_a_shared_bad_image_is_named_on_every_row(traverse: Path) -> None:
+    _repeat_rows(traverse / "captures.csv", 3)
+    write_image(traverse / "images/mast_left/000000.png", np.zeros((5, 7), np.uint16))
+    report = validate_traverse(traverse)
+    bad = [p for p in report.problems if p.where.endswith(": image")]
+    # Decoded once, reported on each of the 3 rows of mast_left naming it.
+    assert len(bad) == 3, report.format()
+    assert all("is 7x5 px, the camera model is" in p.message for p in bad)
+    assert len({p.where for p in bad}) == 3
+
+
+def test_problems_keep_their_order_when_streamed(traverse: Path) -> None:
+    csv_path = traverse / "captures.csv"
+    _repeat_rows(csv_path, 2)
+    _set_cell(csv_path, 15, "stage", "nonsense")  # a bad cell, late in the table
+    _set_cell(csv_path, 12, "time_ns", "-5")  # times of a camera decrease
+    (traverse / "images/mast_right/000000.png").unlink()  # a file problem, early in the table
+    report = validate_traverse(traverse)
+    kinds = [
+        "cell" if "stage" in p.where else "time" if "time_ns" in p.where else "file"
+        for p in report.problems
+    ]
+    # The table's problems, then the files', then the ordering checks (as before streaming).
+    assert kinds == sorted(kinds, key=["cell", "file", "time"].index), report.format()
+    assert set(kinds) == {"cell", "file", "time"}
+
+
+def test_the_resolver_agrees_with_path_problem(tmp_path: Path) -> None:
+    from rovertrack.datasets.schema import PathResolver, path_problem
+
+    root = tmp_path / "trav"
+    (root / "images/a").mkdir(parents=True)
+    (root / "images/a/x.png").write_text("x")
+    (root / "link_in").symlink_to(root / "images")
+    (root / "link_out").symlink_to(tmp_path)
+    (root / "loop").symlink_to(root / "loop")
+    (root / "images/a/out.png").symlink_to(tmp_path / "elsewhere.png")
+    (root / "images/a/in.png").symlink_to(root / "images/a/x.png")
+    resolve = PathResolver(root)
+    cases = [
+        "images/a/x.png", "images//a/./x.png", "link_in/a/x.png", "link_out/trav/images/a/x.png",
+        "link_out/x", "loop", "loop/x", "images/a/out.png", "images/a/in.png", "no/dir/f.png",
+        "./images", "images/", "", "  ", "/abs", "C:x", "a\\b", "a\x00b", "../x", "a/../b", ".",
+        "images/a/x.png/",
+    ]  # fmt: skip
+    for rel in cases * 2:  # the second time from the resolver's folder cache
+        assert resolve(rel) == path_problem(root, rel), rel
+    assert resolve(None) == path_problem(root, None)
+
+
+def test_cli_progress_goes_to_stderr(traverse: Path) -> None:
+    from click.testing import CliRunner
+
+    from rovertrack.cli.main import cli
+
+    _repeat_rows(traverse / "captures.csv", 200)
+    res = CliRunner().invoke(cli, ["validate", str(traverse), "--progress"])
+    assert res.exit_code == 0, res.output
+    assert res.stdout.startswith(f"{traverse}: ok (1800 captures")
+    assert "rows checked (100 %)" in res.stderr
+    quiet = CliRunner().invoke(cli, ["validate", str(traverse), "--no-progress"])
+    assert quiet.exit_code == 0 and "rows checked" not in quiet.stderr
