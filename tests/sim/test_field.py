@@ -11,13 +11,13 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
+from rovertrack.calib.rig import Rig
 from rovertrack.cli.main import cli
 from rovertrack.datasets import open_traverse, validate_traverse
 from rovertrack.errors import ConfigError
 from rovertrack.geometry import apply, invert
 from rovertrack.sim.config import DESIGNATION_KINDS, load_config
 from rovertrack.sim.field import field_values
-from rovertrack.sim.rocks import ROCK_SHAPES
 from rovertrack.sim.scenario import simulate
 
 #: A reduced field: 128 px images, a 12 m field at 4 cm, a 5 m approach in 1 m steps.
@@ -79,9 +79,9 @@ def test_different_seeds_draw_different_worlds() -> None:
     head = [np.degrees(np.linalg.norm(d["rover"]["mast_head_rotation_rad"])) for d in draws]
     stereo = [np.degrees(np.linalg.norm(d["rover"]["mast_stereo_rotation_rad"])) for d in draws]
     haz = [np.degrees(np.linalg.norm(d["rover"]["haz_rotation_rad"])) for d in draws]
-    assert 0.2 <= min(head) and max(head) <= 0.5
+    assert min(head) >= 0.2 and max(head) <= 0.5
     assert max(stereo) <= 0.02
-    assert 0.3 <= min(haz) and max(haz) <= 1.0
+    assert min(haz) >= 0.3 and max(haz) <= 1.0
     assert max(np.linalg.norm(d["rover"]["haz_offset_m"]) for d in draws) <= 0.01
     # The draws become the config; what a user sets wins over them.
     a, b = load_config("field", seed=1), load_config("field", seed=2)
@@ -125,7 +125,7 @@ def test_the_field_preset_and_its_keys_on_the_command_line() -> None:
     ],
 )
 def test_bad_scene_family_values_are_one_line_errors(item: str, words: str) -> None:
-    with pytest.raises(ConfigError, match="^[^\n]+$") as err:
+    with pytest.raises(ConfigError, match=r"^[^\n]+$") as err:
         load_config("field", overrides=[item])
     assert item.split("=")[0] in str(err.value) and words in str(err.value)
 
@@ -189,8 +189,8 @@ def test_rig_errors_move_the_cameras_as_specified() -> None:
         )
     )
 
-    def T(rig: object, cam: str, frame: str) -> np.ndarray:
-        return rig.T_from_camera(cam, frame)  # type: ignore[attr-defined,no-any-return]
+    def T(rig: Rig, cam: str, frame: str) -> np.ndarray:
+        return rig.T_from_camera(cam, frame)
 
     # The right camera against the left: the stereo error exactly (in camera axes).
     rel_n = invert(T(nominal, "mast_left", "tilt")) @ T(nominal, "mast_right", "tilt")
