@@ -139,7 +139,10 @@ def stereo_cloud(
     pairs : tuple of str, optional
         Rig pair names to use (default: every pair imaged at the stop).
     params : StereoParams, optional
-        Default: the whole image (``roi_half_px=None``), depths from 0.3 m.
+        Default: the whole image (``roi_half_px=None``), depths from half the left camera's
+        height above the rover frame's origin (its ground), at least 0.3 m: the mast sees no
+        ground nearer than its height, and SGBM over the ~800 disparities down to 0.3 m left
+        most of a 1024x1024 mast pair without a disparity (90 % valid from 0.6 m).
     sigma_disparity_px : float
         Disparity noise behind the per-point range sigma.
     min_depression_rad : float
@@ -160,10 +163,12 @@ def stereo_cloud(
     DatasetError
         For an unknown pair, a stop without captures or an unreadable image.
     """
+    import dataclasses
+
     from rovertrack.calib.stereo import rectify_pair
     from rovertrack.handoff.stereo import StereoParams, dense_stereo
 
-    p = StereoParams(roi_half_px=None) if params is None else params
+    p0 = StereoParams(roi_half_px=None) if params is None else params
     T_est, T_true = _pose(tr, stop)
     found = stop_pairs(tr, stop, pairs)
     if not found:
@@ -175,6 +180,10 @@ def stereo_cloud(
         il, ir = tr.image(cl), tr.image(cr)
         t0 = time.perf_counter()
         pair = cache(ml, mr) if cache is not None else rectify_pair(ml, mr)
+        p = p0
+        if params is None:
+            height = -float(np.asarray(pair.left.c)[2])  # z down
+            p = dataclasses.replace(p0, min_depth_m=max(0.3, 0.5 * height))
         sc = dense_stereo(il, ir, ml, mr, params=p, pair=pair)
         if sc.ok:
             v = sc.valid
