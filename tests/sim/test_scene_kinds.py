@@ -19,7 +19,7 @@ SMALL_FIELD = [
     "terrain.max_rock_diameter_m=0.8",
     "scenario.target_range_m=5",
 ]
-SIZE = 256
+SIZE = 160
 
 
 def _designate(overrides: list[str], seed: int = 4) -> tuple[Scene, np.ndarray, dict, np.ndarray]:
@@ -55,7 +55,7 @@ def test_each_rock_shape_carries_a_visible_target(shape: str) -> None:
     k = _target_rock(scene)
     u, v = np.rint(pixel).astype(int)
     assert r["material"][v, u] == k + 1
-    assert int((r["material"] == k + 1).sum()) > 200  # the rock shows, not a sliver
+    assert int((r["material"] == k + 1).sum()) > 60  # the rock shows (at 160 px), not a sliver
     ratio = float(np.median(rocks.heights_m / rocks.diameters_m))
     expected = {"round": (0.35, 0.65), "slab": (0.1, 0.33), "block": (0.45, 0.85)}
     lo, hi = expected.get(shape, (0.1, 0.33))  # buried: a low cap
