@@ -263,7 +263,8 @@ def load_yaml(text: str, source: str) -> Any:
         msg = f"{source}: {where}invalid YAML: {what}"
         raise DatasetError(msg) from err
     except (yaml.YAMLError, RecursionError) as err:
-        msg = f"{source}: invalid YAML: {err}"
+        what = " ".join(str(err).split()).replace(' in "<unicode string>",', "")  # one line
+        msg = f"{source}: invalid YAML: {what}"
         raise DatasetError(msg) from err
 
 
