@@ -338,7 +338,7 @@ def load_params(
             mark = getattr(err, "problem_mark", None)
             where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
             what = " ".join(str(getattr(err, "problem", None) or err).split())  # one line
-            msg = f"{p}: {where}not valid YAML or JSON: {what}"
+            msg = f"{p}: not valid YAML or JSON: {where}{what}"
             raise ConfigError(msg) from err
         params = params.updated(doc if doc is not None else {}, str(p))
     for item in overrides:
