@@ -274,6 +274,11 @@ def _section(name: str, folder: Path) -> tuple[str, dict[str, Any] | None]:
     parts.append("<details><summary>provenance</summary>")
     parts.append(_table(sorted(prov.items()), left=True) + "</details>")
     parts.append("<h3>overlays</h3>" + _thumbs(name, folder, rows))
+    from rovertrack.navigation.report import navigation_section
+
+    nav = navigation_section(folder)  # when `rovertrack navigate` wrote into the folder
+    if nav is not None:
+        parts.append(nav)
     return "".join(parts), metrics
 
 
