@@ -19,10 +19,27 @@ from rovertrack.calib.base import CameraModel, FloatArray
 from rovertrack.errors import CalibrationError, FrameGraphError
 from rovertrack.geometry import FrameGraph
 
-__all__ = ["Rig"]
+__all__ = ["ArmMount", "Rig"]
 
-_RIG_KEYS = frozenset({"base_frame", "frames", "mast", "cameras", "stereo_pairs", "arm_base"})
+_RIG_KEYS = frozenset(
+    {"base_frame", "frames", "mast", "cameras", "stereo_pairs", "arm_base", "arm"}
+)
 _MAST_KEYS = frozenset({"pan_joint", "tilt_joint"})
+_ARM_KEYS = frozenset({"urdf", "base_frame", "tool_frame"})
+
+
+@dataclass(frozen=True)
+class ArmMount:
+    """The instrument arm of a rig: its URDF, the rig frame its root link is mounted on, and
+    the URDF frame of the tool (origin at the contact, +z the approach direction).
+
+    ``urdf`` is a file path (a traverse's is resolved inside its folder by the reader);
+    :func:`rovertrack.placement.load_arm` builds the kinematics.
+    """
+
+    urdf: str
+    base_frame: str
+    tool_frame: str = "tool"
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,6 +63,8 @@ class Rig:
     mast : bool
         Whether the rover has a pointable (pan/tilt) mast; without one every camera is fixed
         to the body and :attr:`mast_cameras` is empty.
+    arm : ArmMount or None
+        The instrument arm's URDF mounted on a rig frame (manifest key ``rover.arm``).
     """
 
     graph: FrameGraph
@@ -56,6 +75,7 @@ class Rig:
     stereo_pairs: Mapping[str, tuple[str, str]] = field(default_factory=dict)
     arm_base: str | None = None
     mast: bool = True
+    arm: ArmMount | None = None
 
     def __post_init__(self) -> None:
         g = self.graph
@@ -99,6 +119,10 @@ class Rig:
                 raise CalibrationError(msg)
         if self.arm_base is not None and self.arm_base not in g:
             msg = f"rig: arm_base {self.arm_base!r} is not a frame; frames: {list(g.frames)}"
+            raise FrameGraphError(msg)
+        if self.arm is not None and self.arm.base_frame not in g:
+            frames = list(g.frames)
+            msg = f"rig: arm.base_frame {self.arm.base_frame!r} is not a frame; frames: {frames}"
             raise FrameGraphError(msg)
         object.__setattr__(self, "cameras", dict(self.cameras))
         object.__setattr__(
@@ -166,6 +190,7 @@ class Rig:
             self.stereo_pairs,
             self.arm_base,
             self.mast,
+            self.arm,
         )
 
     # ------------------------------------------------------------------ serialisation
@@ -185,6 +210,9 @@ class Rig:
         }
         if not self.mast:
             out["mast"] = None
+        if self.arm is not None:  # only then: traverses without an arm keep their bytes
+            a = self.arm
+            out["arm"] = {"urdf": a.urdf, "base_frame": a.base_frame, "tool_frame": a.tool_frame}
         return out
 
     @classmethod
@@ -248,6 +276,7 @@ class Rig:
                 raise CalibrationError(msg)
             pairs[str(k)] = (str(v[0]), str(v[1]))
         arm = d.get("arm_base")
+        mount = _arm_mount(d.get("arm"), arm, where)
         try:
             return cls(
                 graph,
@@ -258,7 +287,22 @@ class Rig:
                 pairs,
                 None if arm is None else str(arm),
                 has_mast,
+                mount,
             )
         except (CalibrationError, FrameGraphError) as err:
             msg = str(err).replace("rig:", f"{where}:", 1)
             raise type(err)(msg) from err
+
+
+def _arm_mount(d: Any, arm_base: Any, where: str) -> ArmMount | None:
+    """``rover.arm`` as an :class:`ArmMount` (``base_frame`` defaults to ``arm_base``)."""
+    if d is None:
+        return None
+    if not isinstance(d, Mapping) or set(d) - _ARM_KEYS or not isinstance(d.get("urdf"), str):
+        msg = f"{where}.arm: expected a mapping with a 'urdf' path and keys {sorted(_ARM_KEYS)}"
+        raise CalibrationError(msg)
+    base = d.get("base_frame", arm_base)
+    if not isinstance(base, str) or not base:
+        msg = f"{where}.arm.base_frame: missing (and no rover.arm_base to default to)"
+        raise CalibrationError(msg)
+    return ArmMount(str(d["urdf"]), base, str(d.get("tool_frame", "tool")))

@@ -47,6 +47,11 @@ _COMMANDS: dict[str, tuple[str, str, str]] = {
         "navigate",
         "Per stop: the traversability map and the drive arc chosen against the one driven.",
     ),
+    "place": (
+        "rovertrack.cli.placement",
+        "place",
+        "Per base-placement stop: the rover move maximising arm manipulability, the IK pose.",
+    ),
     "point": ("rovertrack.cli.pointing", "point", "Exact mast pointing: pan/tilt onto a pixel."),
     "report": (
         "rovertrack.cli.pipeline",

@@ -92,10 +92,38 @@ def _load_rig(loaded: Loaded, rover: Mapping[str, Any], report: Sink) -> None:
         return
     d = dict(rover)
     d["cameras"] = {n: {"model": e["model"]} for n, e in rover["cameras"].items()}
+    arm = rover.get("arm")
+    if isinstance(arm, Mapping):  # the URDF: a file of the traverse, checked (stdlib XML only)
+        urdf = _check_arm(root, arm, report)
+        if urdf is None:
+            return
+        d["arm"] = {**arm, "urdf": str(urdf)}
     try:
         loaded.rig = Rig.from_dict(d, load_model=lambda n, _: models[n], where="rover")
     except RovertrackError as err:
         report(MANIFEST_NAME, str(err))
+
+
+def _check_arm(root: Path, arm: Mapping[str, Any], report: Sink) -> Path | None:
+    """The resolved path of ``rover.arm.urdf`` if it is a readable URDF with the tool frame."""
+    from rovertrack.placement.arm import check_urdf
+
+    where = f"{MANIFEST_NAME}: rover.arm.urdf"
+    path = path_problem(root, arm["urdf"])
+    if isinstance(path, str):
+        report(where, path)
+        return None
+    try:
+        text = _read_all(path).decode("utf-8-sig")
+        check_urdf(text, f"{where} ({arm['urdf']})", tool_frame=str(arm.get("tool_frame", "tool")))
+    except (OSError, UnicodeDecodeError) as err:
+        why = reason(err) if isinstance(err, OSError) else str(err)
+        report(where, f"cannot read the file ({why})")
+        return None
+    except RovertrackError as err:
+        report(MANIFEST_NAME, strip_root(str(err), root).removeprefix(f"{MANIFEST_NAME}: "))
+        return None
+    return path
 
 
 def _range_spec(root: Path, d: Any, report: Sink) -> RangeSpec | None:

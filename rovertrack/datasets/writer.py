@@ -186,6 +186,14 @@ class TraverseWriter:
         self._model_paths: dict[str, str] = {}
         for cam, model in rig.cameras.items():
             self._model_paths[cam] = write_model(self.path, model, f"cameras/{cam}")
+        self._arm_path: str | None = None
+        if rig.arm is not None:  # the arm's URDF is copied in: a traverse names only its files
+            from rovertrack.fileio import read_text
+
+            _, urdf = read_text(rig.arm.urdf, what="the arm's URDF")
+            self._arm_path = f"arm/{Path(rig.arm.urdf).name}"
+            (self.path / "arm").mkdir(exist_ok=True)
+            atomic_write_text(self.path / self._arm_path, urdf)
 
     # ------------------------------------------------------------------ set-up
     def _check_open(self) -> None:
@@ -376,6 +384,8 @@ class TraverseWriter:
         rover = self.rig.to_dict(self._model_paths)
         for cam, entry in rover["cameras"].items():
             entry["bits"] = self.image_bits[cam]
+        if self._arm_path is not None:
+            rover["arm"]["urdf"] = self._arm_path
         out: dict[str, Any] = {
             "format": FORMAT_NAME,
             "version": FORMAT_VERSION,

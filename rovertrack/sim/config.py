@@ -51,6 +51,9 @@ class RoverConfig:
         Stereo baselines, metres.
     rear_hazcams : bool
         Whether the rover also has a rear hazard camera pair (not imaged by the scenario).
+    arm : bool
+        Whether the logged rover carries the packaged instrument arm (``rover.arm``: its URDF
+        on the ``arm_base`` frame); off in the presets, so their traverses stay as they were.
     image_bits : int
         Bit depth of the stored images.
     mast_head_rotation_rad, mast_head_offset_m, mast_stereo_rotation_rad : (3,) float
@@ -71,6 +74,8 @@ class RoverConfig:
     mast_baseline_m: float = 0.2
     haz_baseline_m: float = 0.1
     rear_hazcams: bool = False
+    # Left out of to_dict (the provenance) while False: the presets' traverses keep their bytes.
+    arm: bool = dataclasses.field(default=False, metadata={"omit_if_default": True})
     image_bits: int = 12
     mast_head_rotation_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mast_head_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -442,5 +447,7 @@ def to_dict(cfg: Any) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for f in dataclasses.fields(cfg):
         v = getattr(cfg, f.name)
+        if f.metadata.get("omit_if_default") and v == f.default:
+            continue
         out[f.name] = to_dict(v) if dataclasses.is_dataclass(v) else plain(v)
     return out

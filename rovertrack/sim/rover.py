@@ -150,6 +150,7 @@ def default_rig(
     mast_baseline_m: float = 0.2,
     haz_baseline_m: float = 0.1,
     rear_hazcams: bool = False,
+    arm: bool = False,
     mast_size: tuple[int, int] = (1024, 1024),
     haz_size: tuple[int, int] = (1024, 1024),
     errors: RigErrors | None = None,
@@ -161,7 +162,8 @@ def default_rig(
     so both axes miss every camera centre. The arm base is 0.40 m ahead of the body centre,
     0.45 m above the ground. ``mast_size`` and ``haz_size`` are (width, height) in pixels; the
     fields of view stay the same. ``errors`` gives the true rig of a rover whose calibration
-    (the rig without them) is that far off.
+    (the rig without them) is that far off. ``arm``: the rig carries the packaged instrument
+    arm (:class:`~rovertrack.calib.rig.ArmMount` of ``rocky8_arm.urdf`` on ``arm_base``).
     """
     g = FrameGraph()
     g.add_frame("rover")
@@ -214,4 +216,12 @@ def default_rig(
     if rear_hazcams:
         cams.update(dict.fromkeys(REAR_HAZ_CAMERAS, haz))
         pairs["hazcam_rear"] = REAR_HAZ_CAMERAS
-    return Rig(g, cams, stereo_pairs=pairs, arm_base="arm_base")
+    mount = None
+    if arm:  # the packaged Rocky 8 / MER IDD-like arm on the arm_base frame
+        from importlib import resources
+
+        from rovertrack.calib.rig import ArmMount
+
+        urdf = resources.files("rovertrack.placement").joinpath("data", "rocky8_arm.urdf")
+        mount = ArmMount(str(urdf), "arm_base", "tool")
+    return Rig(g, cams, stereo_pairs=pairs, arm_base="arm_base", arm=mount)

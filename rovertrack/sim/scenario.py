@@ -100,6 +100,7 @@ def _rig_for(cfg: SimConfig, *, true: bool = False) -> Rig:
         mast_baseline_m=r.mast_baseline_m,
         haz_baseline_m=r.haz_baseline_m,
         rear_hazcams=r.rear_hazcams,
+        arm=r.arm,
         mast_size=(r.mast_width_px, r.mast_height_px),
         haz_size=(r.haz_width_px, r.haz_height_px),
         errors=errors if true and errors != RigErrors() else None,
