@@ -52,8 +52,9 @@ class StopNavigation:
     goal_xy : (2,) ndarray of float64
         The navigation goal in the map frame.
     driven_curvature, driven_length_m : float
-        The arc through the next stop's estimated position (NaN at the last stop); for a
-        sideways (crab) move of a base placement it is no arc the rover drove: see the offset.
+        The arc through the next stop's estimated position; NaN at the last stop and for a
+        move that is not forward within 45 deg (a base placement's crab or backward move,
+        which no forward arc describes: ``driven_xy`` says where it went).
     driven_xy : (2,) ndarray of float64
         The next stop's estimated position in this stop's map frame (NaN at the last stop).
     stereo_ms, map_ms, arcs_ms : float
@@ -199,7 +200,8 @@ def navigate_traverse(
         nxt = np.full(3, np.nan)
         if k + 1 < len(stops):
             nxt = apply(invert(T_wm), last_pose[stops[k + 1]].T_world_from_rover_est[:3, 3])
-            driven = fit_arc(float(nxt[0]), float(nxt[1]))
+            if nxt[0] > 0 and abs(nxt[1]) <= nxt[0]:  # forward, within 45 deg: an arc
+                driven = fit_arc(float(nxt[0]), float(nxt[1]))
         cloud = stereo_cloud(tr, stop, pairs=pairs, cache=cache)
         common: dict[str, Any] = {
             "T_world_from_map": T_wm,

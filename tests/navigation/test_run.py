@@ -101,3 +101,16 @@ def test_cli_not_a_traverse(tmp_path: Path) -> None:
     res = CliRunner().invoke(cli, ["navigate", str(tmp_path), "-o", str(tmp_path / "o")])
     assert res.exit_code == 2
     assert res.output.strip().splitlines()[-1].startswith("error: ")
+
+
+def test_driven_arc_only_for_forward_moves(nav_traverse: Traverse) -> None:
+    for s in navigate_traverse(nav_traverse, pairs=("hazcam_front",)):
+        dx, dy = s.driven_xy
+        if math.isfinite(s.driven_length_m):
+            assert dx > 0 and abs(dy) <= dx
+            k, L = s.driven_curvature, s.driven_length_m
+            assert math.hypot(dx, dy) - 1e-9 <= L
+            if abs(k) > 1e-9:  # the end of the arc is the next stop
+                assert math.isclose(math.sin(k * L) / k, dx, abs_tol=1e-9)
+        elif math.isfinite(dx):
+            assert dx <= 0 or abs(dy) > dx
