@@ -163,10 +163,12 @@ class GridMap:
         """Cell indices ``(..., 2)`` of map-frame points ``(..., 2)`` and whether each is inside."""
         p = self.params
         q = np.asarray(xy, dtype=np.float64)
+        finite = np.all(np.isfinite(q), axis=-1)
+        q = np.where(finite[..., None], q, 0.0)
         ij = np.floor((q - np.array([p.x_range_m[0], p.y_range_m[0]])) / p.cell_m).astype(np.int64)
         nx, ny = p.shape
         inside = (ij[..., 0] >= 0) & (ij[..., 0] < nx) & (ij[..., 1] >= 0) & (ij[..., 1] < ny)
-        inside &= np.all(np.isfinite(q), axis=-1)
+        inside &= finite
         return np.where(inside[..., None], ij, 0), inside
 
 

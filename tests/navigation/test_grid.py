@@ -139,3 +139,11 @@ def test_empty_cloud_is_all_unknown() -> None:
     g = build_grid_map(np.full((5, 3), np.nan))
     assert g.n_unknown == g.state.size
     assert g.n_points == 0
+
+
+def test_cell_of_outside_and_nan() -> None:
+    g = build_grid_map(plane_cloud(2000))
+    ij, inside = g.cell_of(np.array([[0.05, 0.05], [10.0, 0.0], [np.nan, 0.0]]))
+    assert inside.tolist() == [True, False, False]
+    x, y = g.centres()
+    assert x[ij[0, 0]] == pytest.approx(0.05) and y[ij[0, 1]] == pytest.approx(0.05)
