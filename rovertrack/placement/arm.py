@@ -304,6 +304,7 @@ class Arm:
         damping: float = 1e-3,
         first: bool = False,
         default_seeds: bool = True,
+        min_margin_rad: float = 0.0,
     ) -> IKResult:
         """Joint angles placing the tool point at ``position`` with its axis along ``approach``.
 
@@ -326,6 +327,9 @@ class Arm:
             Return the first converged answer (a warm start's), not the best of two.
         default_seeds : bool
             Also try :meth:`seeds` after the given ones (False: the given ones only).
+        min_margin_rad : float
+            An answer closer than this to a joint limit does not end the search early (the
+            other branches, e.g. elbow up and down, are tried).
 
         Returns
         -------
@@ -351,7 +355,8 @@ class Arm:
                            damping)  # fmt: skip
             if res.ok:
                 found.append(res)
-                if first or len(found) >= 2:
+                good = [r for r in found if self.joint_margin_rad(r.q) >= min_margin_rad]
+                if (first and good) or len(good) >= 2:
                     break
             elif best is None or res.position_err_m + 0.1 * res.axis_err_rad < (
                 best.position_err_m + 0.1 * best.axis_err_rad

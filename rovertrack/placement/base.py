@@ -279,8 +279,18 @@ class _Search:
             if float(np.linalg.norm(p_b)) <= self.reach:
                 self.evaluated += 1
                 seeds = [*self.warm[-1:], self.arm.neutral()]
-                ik = self.arm.solve_ik(p_b, a_b, seeds=seeds, first=True, default_seeds=False,
-                                       max_iter=60)  # fmt: skip
+                # Warm starts once one move has an answer; until then (and for staying where
+                # the rover is) every default seed, so that the search starts from a solution.
+                cold = not self.warm or key == (0.0, 0.0, 0.0)
+                ik = self.arm.solve_ik(
+                    p_b,
+                    a_b,
+                    seeds=seeds,
+                    first=True,
+                    default_seeds=cold,
+                    max_iter=60,
+                    min_margin_rad=prm.min_joint_margin_rad,
+                )
                 if ik.ok and self.arm.joint_margin_rad(ik.q) >= prm.min_joint_margin_rad:
                     self.reachable += 1
                     self.warm.append(ik.q)
@@ -405,7 +415,7 @@ def plan_base_placement(
     p_b = T_br[:3, :3] @ p_m + T_br[:3, 3]
     a_b = T_br[:3, :3] @ a_m
     warm = search.cache[(round(best[0], 6), round(best[1], 6), round(best[2], 8))][1]
-    ik = arm.solve_ik(p_b, a_b, seeds=[warm.q])
+    ik = arm.solve_ik(p_b, a_b, seeds=[warm.q], min_margin_rad=prm.min_joint_margin_rad)
     if not ik.ok:
         return _nan_result("ik_not_converged", arm, tilt, sig_a, w_here)
     cov = _predicted_cov(p, Sp, best, prm)

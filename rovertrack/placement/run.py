@@ -48,12 +48,13 @@ def _arm_for(traverse: Any, arm_urdf: Path | None, tool_frame: str) -> tuple[Arm
         mount = rig.arm.base_frame if rig.arm is not None else rig.arm_base
         return load_arm(arm_urdf, tool_frame=tool_frame), mount, str(arm_urdf)
     if rig.arm is not None:
-        where = f"traverse.yaml: rover.arm.urdf ({rig.arm.urdf})"
-        return (
-            load_arm(rig.arm.urdf, tool_frame=rig.arm.tool_frame, where=where),
-            (rig.arm.base_frame),
-            rig.arm.urdf,
-        )
+        try:  # the path as the traverse names it
+            name = Path(rig.arm.urdf).relative_to(Path(traverse.path).resolve()).as_posix()
+        except ValueError:
+            name = rig.arm.urdf
+        where = f"traverse.yaml: rover.arm.urdf ({name})"
+        arm = load_arm(rig.arm.urdf, tool_frame=rig.arm.tool_frame, where=where)
+        return arm, rig.arm.base_frame, name
     if rig.arm_base is None:
         msg = (
             f"{traverse.path}/traverse.yaml: rover: no arm and arm_base is null "
@@ -118,7 +119,7 @@ def place_traverse(
         A traverse, run output or URDF that cannot be used (one line naming the file).
     """
     from rovertrack.datasets import open_traverse
-    from rovertrack.pipeline.frames import read_frames
+    from rovertrack.results.frames import read_frames
 
     tr = open_traverse(traverse_path)
     arm, mount, source = _arm_for(tr, None if arm_urdf is None else Path(arm_urdf), tool_frame)
