@@ -30,6 +30,18 @@ from pathlib import Path
 import _sections
 
 SECTION = "validate"
+NOTES = """\
+Before the table was streamed (issue 26): 200 000 rows 14 min 55 s and 1.69 GB, 20 000 rows
+101 s; 2 000 rows 19 s here. A profile of those 2 000 rows: decoding each row's image and
+range map (55 %, though 10 files were named), moving the rig's camera model to every row's
+joint angles (20 %), resolving every path with one `lstat` per component (16 %), the checked
+quaternion conversion, and the whole table held at once (bytes, str, a UCS-4 StringIO, then
+every Capture). Now each row is parsed and checked as it is read and only the cross-row state
+is kept; each folder is resolved once; each distinct file is decoded once. The CPU column is
+the comparable figure on this shared machine (the wall time includes waiting for a core).
+With one file per row, validate is bound by decoding (~3.6 ms per row here for a 256x256 PNG
+and a TIFF): 200 000 distinct rows would take ~12 min of CPU; the structural
+checks (`validate_traverse(quick=True)`, what `run` checks first) skip decoding."""
 SMALL = ["scenario.step_m=1.0", "scenario.target_range_m=3.0", "scenario.base_placement_moves=1"]
 _CHILD = """
 import json, resource, sys, time
@@ -86,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         f"`validate_traverse` of long tables built from a `small` traverse (10 rows, 256x256 px "
         f"12-bit PNG images and float32 TIFF range maps); each case in a fresh process. Machine: "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores (shared), "
-        f"Python {platform.python_version()}.",
+        f"Python {platform.python_version()}, load average {os.getloadavg()[0]:.1f} at start.",
         "",
         "| rows | files | wall, s | CPU, s | CPU per row, ms | peak RSS, MB | result |",
         "|---:|---|---:|---:|---:|---:|---|",
@@ -115,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{1e3 * r['cpu'] / n:.3f} | {r['rss'] / 2**20:.0f} | {result} |"
             )
             print(lines[-1], file=sys.stderr)
+    lines += ["", NOTES]
     command = ".venv/bin/python bench/bench_validate.py --output docs/benchmarks.md"
     _sections.publish(
         "\n".join(lines), args.output, SECTION, title="validate: long tables", command=command

@@ -6,11 +6,14 @@ Two layers:
   here) parses the manifest and ``captures.csv`` and sends each problem it finds to a *sink*
   ``(where, message)``. :func:`rovertrack.datasets.open_traverse` passes a sink that raises (it
   stops at the first problem); :func:`validate_traverse` one that collects.
-* :func:`validate_traverse` then reads every file: each image decodes and has its camera
+* :func:`validate_traverse` reads the manifest that way, then streams the table
+  (:func:`~rovertrack.datasets.parse.iter_captures`) and checks each row's files as it is
+  read, keeping only what checks across rows need: each image decodes and has its camera
   model's size and a type and values that fit the camera's ``bits``; each range map decodes as
   float32 of the image's size with non-negative ranges; per-capture models read; mast cameras
   have joint angles; times increase per camera and the images of one frame share a time; the
-  designated and the true target pixels lie inside their images.
+  designated and the true target pixels lie inside their images. Each distinct file is
+  decoded once, however many rows name it.
 
 Problems are :class:`Problem` values (where, message) in a :class:`ValidationReport`; nothing
 here raises for a bad traverse.
