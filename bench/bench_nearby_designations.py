@@ -20,16 +20,16 @@ is 1-2 px off at the end, and which way depends on the texture and relief under 
 Usage::
 
     .venv/bin/python bench/bench_nearby_designations.py [--offset 2] [--jobs 2] \\
-        [--group benchmark|held-out] [--set KEY=VALUE ...] [--output docs/benchmarks.md]
+        [--group benchmark|later] [--set KEY=VALUE ...] [--output docs/benchmarks.md]
 
-``--group held-out`` runs the 18 held-out and more-seeds traverses instead (no default was chosen
-on them; its own section of the docs).
+``--group later`` runs the 18 later tuning traverses instead (``_traverses.LATER`` and ``MORE``,
+seeds 11-25 and the moving sun; its own section of the docs).
 
 ``--set`` changes a tracker parameter (rovertrack.tracking.params.TrackerParams, a YAML value)
 for every run: a what-if read on 99 runs rather than on 11.
 
 Mast stream only (the body cameras start from the last mast answer). ~1.5 min on 2 cores (~2.5
-for held-out).
+with ``--group later``).
 """
 
 from __future__ import annotations
@@ -58,10 +58,10 @@ COMMAND = ".venv/bin/python bench/bench_nearby_designations.py"
 #: The traverses of each group, what the table calls them, and the docs section they go to.
 GROUPS: dict[str, tuple[list[str], str, str]] = {
     "benchmark": (list(_traverses.SEEDS), "the demo + 10 seeds", SECTION),
-    "held-out": (
-        [*_traverses.HELD_OUT, *_traverses.MORE],
-        "the 9 held-out traverses and the 9 more seeds",
-        f"{SECTION}_held_out",
+    "later": (
+        [*_traverses.LATER, *_traverses.MORE],
+        "the 18 later tuning traverses (seeds 11-25, the moving sun on seeds 1-3)",
+        f"{SECTION}_later",
     ),
 }
 DIRECTIONS = 8
@@ -255,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
     body = table(jobs, a.offset, time.perf_counter() - t0, a.changes, a.group)
     title, command = TITLE, COMMAND
     if a.group != "benchmark":
-        title, command = f"{TITLE}: held-out and more seeds", f"{COMMAND} --group {a.group}"
+        title, command = f"{TITLE}: later tuning traverses", f"{COMMAND} --group {a.group}"
     _sections.publish(body, a.output, section, title=title, command=command)
     return 0
 

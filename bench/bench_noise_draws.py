@@ -8,19 +8,20 @@ stays from draw to draw; what it owes to the noise changes. A figure read off on
 traverse (the tracking benchmark's "final error under 1 px on k of 11") is one sample of that
 spread.
 
-``--group held-out`` runs the 18 held-out and more-seeds traverses instead (its own section:
-no silent failure off the traverses the defaults were chosen on).
+``--group later`` runs the 18 later tuning traverses instead (``_traverses.LATER`` and ``MORE``:
+seeds 11-25 and the moving sun; its own section). All of these are tuning traverses
+(docs/test-families.md).
 
 Usage::
 
-    .venv/bin/python bench/bench_noise_draws.py [--group benchmark|held-out] [--draws 5] \\
+    .venv/bin/python bench/bench_noise_draws.py [--group benchmark|later] [--draws 5] \\
         [--jobs 2] [--set KEY=VALUE ...] [--output docs/benchmarks.md]
 
 ``--set`` changes a tracker parameter (rovertrack.tracking.params.TrackerParams, a YAML value)
 for every run, as in bench/bench_nearby_designations.py.
 
 The first run simulates (draws - 1) x 11 traverses (~40 s each, two at a time; 18 for
-held-out); later runs reuse them.
+``--group later``); later runs reuse them.
 """
 
 from __future__ import annotations
@@ -63,12 +64,12 @@ GROUPS = {
         "the demo + 10 seeds",
         "the tracking benchmark's traverses",
     ),
-    "held-out": Group(
-        [*_traverses.HELD_OUT, *_traverses.MORE],
-        "noise_draws_held_out",
-        "Tracking under other draws of the sensor noise: held-out and more seeds",
-        "the 9 held-out traverses and the 9 more seeds",
-        "the tracking benchmark's held-out and more-seeds traverses",
+    "later": Group(
+        [*_traverses.LATER, *_traverses.MORE],
+        "noise_draws_later",
+        "Tracking under other draws of the sensor noise: later tuning traverses",
+        "the 18 later tuning traverses (seeds 11-25, the moving sun on seeds 1-3)",
+        "the tracking benchmark's later and more-seeds traverses",
     ),
 }
 

@@ -3,8 +3,10 @@
 Traverses (bench/_traverses.py, simulated once into out/bench/traverses/): the demo and ten more
 seeds with the default drift, and the issue's robustness scenarios (target occluded at one stop,
 sun moving 20 deg between stops, 1 m steps, doubled drift); then, for our tracker and its
-ablations only, held-out traverses no default was chosen on (six more seeds, the moving sun
-on three of them); and, for our tracker alone, nine more seeds (``_traverses.MORE``). Every
+ablations only, the later tuning traverses (``_traverses.LATER``: six more seeds, the moving
+sun on three of them; once called "held out", several defaults were since chosen on them);
+and, for our tracker alone, nine more seeds (``_traverses.MORE``). All of these are tuning
+traverses (docs/test-families.md); bench/bench_test_family.py measures a test family. Every
 method is run by :func:`rovertrack.tracking.run.track_traverse` with the same predictions;
 jobs (traverse x method) run in parallel processes, one core each. Errors are against the true
 target pixel (:mod:`rovertrack.evaluation.metrics`); a failure is an image whose answer is > 5 px
@@ -13,7 +15,7 @@ tracked.
 
 Usage::
 
-    .venv/bin/python bench/bench_tracking.py [--methods a,b] [--jobs 2] [--no-held-out] \\
+    .venv/bin/python bench/bench_tracking.py [--methods a,b] [--jobs 2] [--no-later] \\
         [--no-more] [--output docs/benchmarks.md]
 """
 
@@ -189,7 +191,7 @@ def _accuracy_cells(s: dict[str, Any]) -> list[str]:
 def _group_table(
     title: str, jobs: list[dict[str, Any]], names: list[str], methods: list[str]
 ) -> list[str]:
-    """The lines of a group of traverses' table (held out, more seeds): one row per method."""
+    """The lines of a group of traverses' table (later, more seeds): one row per method."""
     lines = [
         "",
         title,
@@ -238,23 +240,23 @@ def table(jobs: list[dict[str, Any]], methods: list[str], seconds: float) -> str
         cells += [str(s["flagged"]), str(s["unflagged"])]
         cells += [_fmt(s["time_ms"], 1), _fmt(s["check_ms"], 0)]
         lines.append("| " + " | ".join(cells) + " |")
-    held = [n for n in _traverses.HELD_OUT if any(j["traverse"] == n for j in jobs)]
+    held = [n for n in _traverses.LATER if any(j["traverse"] == n for j in jobs)]
     if held:
         title = (
-            f"**Held out** ({len(held)} traverses no default was chosen on: "
-            f"{', '.join(held)}; the sun ones move it 20 deg between stops), our tracker and "
-            "its ablations."
+            f"**Later tuning traverses** ({len(held)}: {', '.join(held)}; the sun ones move it "
+            "20 deg between stops; once called held out, several defaults were since chosen "
+            "on them), our tracker and its ablations."
         )
         lines += _group_table(title, jobs, held, methods)
     more = [n for n in _traverses.MORE if any(j["traverse"] == n for j in jobs)]
     if more and "rovertrack" in methods:
         title = (
-            f"**More seeds** ({len(more)} traverses: {', '.join(more)}; made after every default "
-            "but one was chosen: seed22 showed the relief correction's former 3 px cap refusing "
-            "a right 4.6 px move; its cap is 10 mm on the rock since), our tracker."
+            f"**More seeds** ({len(more)} tuning traverses: {', '.join(more)}; seed22 showed the "
+            "relief correction's former 3 px cap refusing a right 4.6 px move (its cap is 10 mm "
+            "on the rock since), seed17 and seed25 informed the retry rules), our tracker."
         )
         lines += _group_table(title, jobs, more, ["rovertrack"])
-    groups = [("demo + 10 seeds", list(_traverses.SEEDS)), ("held out", held), ("more", more)]
+    groups = [("demo + 10 seeds", list(_traverses.SEEDS)), ("later", held), ("more", more)]
     summaries = {j["traverse"]: j["summary"] for j in jobs if j["method"] == "rovertrack"}
     rows = [(g, [n for n in ns if n in summaries]) for g, ns in groups]
     rows = [(g, ns) for g, ns in rows if ns]
@@ -410,10 +412,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument(
-        "--no-held-out",
-        dest="held_out",
+        "--no-later",
+        dest="later",
         action="store_false",
-        help="skip the held-out traverses (our tracker and its ablations only)",
+        help="skip the later tuning traverses (our tracker and its ablations only)",
     )
     parser.add_argument(
         "--no-more",
@@ -429,10 +431,10 @@ def main(argv: list[str] | None = None) -> int:
         _traverses.ensure(n)
     t0 = time.perf_counter()
     work = [(n, m) for n in names for m in methods]
-    if args.held_out:
+    if args.later:
         ours = [m for m in methods if m == "rovertrack" or m in VARIANTS]
-        work += [(n, m) for n in _traverses.HELD_OUT for m in ours]
-        for n in _traverses.HELD_OUT:
+        work += [(n, m) for n in _traverses.LATER for m in ours]
+        for n in _traverses.LATER:
             _traverses.ensure(n)
     if args.more and "rovertrack" in methods:
         work += [(n, "rovertrack") for n in _traverses.MORE]
