@@ -8,8 +8,9 @@ The stages, in pipeline order (one sub-package each):
 4. ``tracking``     NCC search and pyramidal affine Lucas-Kanade
 5. ``handoff``      mast dense stereo reprojected into the body cameras
 6. ``registration`` point-cloud registration
-7. ``navigation``   traversability, arcs, base placement
-8. ``evaluation``   metrics, overlays, reports, videos
+7. ``navigation``   traversability, arcs
+8. ``placement``    the instrument arm (URDF, Pinocchio), surface normal, base placement
+9. ``evaluation``   metrics, overlays, reports, videos
 
 ``geometry`` (SE(3), rotations, frame graph) sits under all of them.
 """

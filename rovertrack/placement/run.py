@@ -15,6 +15,7 @@ Tracking never reads truth; truth enters only the metric.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -35,7 +36,7 @@ PLACEMENT_COLUMNS = (
     "dx_m", "dy_m", "dheading_rad", "manipulability", "manipulability_here",
     "joint_margin_rad", "predicted_err_mm", "approach_sigma_rad", "surface_tilt_rad",
     "target_x_m", "target_y_m", "target_z_m", "surface_points", "deploy_status",
-    "deploy_err_mm",
+    "deploy_err_mm", "time_stereo_ms", "time_plan_ms",
 )  # fmt: skip
 
 
@@ -140,14 +141,18 @@ def place_traverse(
             entry.update(status="failed", reason=f"no_tracked_pixel:{row['status']}")
             stops.append(entry)
             continue
+        t0 = time.perf_counter()
         surf, cap = _surface(tr, row, pairs[row["camera"]])
         entry["surface"] = surf.to_dict()
+        entry["time_stereo_ms"] = 1e3 * (time.perf_counter() - t0)
         if not surf.ok:
             entry.update(status="failed", reason=f"surface:{surf.reason}")
             stops.append(entry)
             continue
         args = (arm, T_ra, surf.position, surf.normal, surf.cov_position, surf.cov_normal)
+        t0 = time.perf_counter()
         plan = plan_base_placement(*args, params=prm)
+        entry["time_plan_ms"] = 1e3 * (time.perf_counter() - t0)
         here = plan_base_placement(*args, params=here_prm)
         entry.update(status=plan.status, reason=plan.reason, plan=plan.to_dict())
         entry["deploy"] = {
@@ -201,6 +206,7 @@ def placement_csv(report: Mapping[str, Any]) -> str:
             plan.get("joint_margin_rad"), plan.get("predicted_err_mm"),
             plan.get("approach_sigma_rad"), plan.get("surface_tilt_rad"), *pos,
             surf.get("n_points"), deploy.get("status"), s.get("deploy_err_mm"),
+            s.get("time_stereo_ms"), s.get("time_plan_ms"),
         ]  # fmt: skip
         w.writerow(["" if v is None or (isinstance(v, float) and not math.isfinite(v)) else
                     repr(v) if isinstance(v, float) else v for v in vals])  # fmt: skip
