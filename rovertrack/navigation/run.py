@@ -13,7 +13,6 @@ The arc driven is fitted through the next stop's estimated position
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -23,9 +22,10 @@ import numpy as np
 from rovertrack.calib.base import FloatArray
 from rovertrack.errors import DatasetError
 from rovertrack.geometry import apply, invert
-from rovertrack.navigation.arcs import ArcChoice, ArcParams, choose_arc, fit_arc
+from rovertrack.navigation.arcs import ArcChoice, ArcParams, fit_arc
 from rovertrack.navigation.cloud import stereo_cloud
-from rovertrack.navigation.grid import GridMap, GridParams, build_grid_map, map_frame
+from rovertrack.navigation.grid import GridMap, GridParams, map_frame
+from rovertrack.navigation.plan import goal_short_of, plan_stop
 
 if TYPE_CHECKING:
     from rovertrack.datasets import Traverse
@@ -142,14 +142,6 @@ def designated_target(tr: Traverse) -> FloatArray:
     return np.asarray(d.point_world, dtype=np.float64)
 
 
-def _goal(target_xy: FloatArray, standoff_m: float) -> FloatArray:
-    dist = float(np.hypot(*target_xy))
-    if dist <= standoff_m:
-        return np.zeros(2)
-    out: FloatArray = target_xy * (1.0 - standoff_m / dist)
-    return out
-
-
 def navigate_traverse(
     tr: Traverse,
     *,
@@ -195,7 +187,7 @@ def navigate_traverse(
         cap = last_pose[stop]
         T_wm = map_frame(cap.T_world_from_rover_est)
         t_map = apply(invert(T_wm), target)
-        goal = _goal(t_map[:2], standoff_m)
+        goal = goal_short_of(t_map[:2], standoff_m)
         driven = (math.nan, math.nan)
         nxt = np.full(3, np.nan)
         if k + 1 < len(stops):
@@ -216,26 +208,25 @@ def navigate_traverse(
                 stop, cap.stage, "no_cloud", cloud.reason, (), None, None, **common
             )
         else:
-            t0 = time.perf_counter()
-            grid = build_grid_map(
+            plan = plan_stop(
                 cloud.points_rover,
-                T_map_from_points=invert(T_wm) @ cloud.T_world_from_rover_est,
+                cloud.T_world_from_rover_est,
+                target,
                 range_sigma_m=cloud.range_sigma_m,
-                params=grid_params,
+                standoff_m=standoff_m,
+                grid_params=grid_params,
+                arc_params=arc_params,
             )
-            t1 = time.perf_counter()
-            choice = choose_arc(grid, goal, params=arc_params)
-            t2 = time.perf_counter()
             rec = StopNavigation(
                 stop,
                 cap.stage,
-                choice.status,
-                choice.reason,
+                plan.choice.status,
+                plan.choice.reason,
                 cloud.pairs,
-                grid,
-                choice,
-                map_ms=1e3 * (t1 - t0),
-                arcs_ms=1e3 * (t2 - t1),
+                plan.grid,
+                plan.choice,
+                map_ms=plan.map_ms,
+                arcs_ms=plan.arcs_ms,
                 **common,
             )
         out.append(rec)
