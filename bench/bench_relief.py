@@ -121,7 +121,7 @@ def _range_points(view: Any, pixels: Any, source: str) -> Any:
 
 def _use(source: str) -> None:
     """Make the runner's views give ``source``'s relief (in this worker process only)."""
-    from rovertrack.tracking import run, view
+    from rovertrack.tracking import run_state, view
 
     if source == "stereo":
         return
@@ -130,7 +130,7 @@ def _use(source: str) -> None:
         def surface(self, pixels: Any) -> Any:
             return _range_points(self, pixels, source)
 
-    run.StereoView = RangeMapView  # type: ignore[misc]
+    run_state.StereoView = RangeMapView  # type: ignore[misc]
 
 
 def _job(args: tuple[str, str, int]) -> dict[str, Any]:
@@ -246,7 +246,7 @@ def _at_end_once(
     (:func:`rovertrack.tracking.relief_correction.link_offset_sum`) on the range map's points."""
     from rovertrack.geometry import apply, invert
     from rovertrack.tracking.relief_correction import link_offset_sum
-    from rovertrack.tracking.run import _focal_towards
+    from rovertrack.tracking.run_near import focal_towards
 
     des = tr.designation
     cap = tr.capture(last.frame, des.camera)
@@ -268,7 +268,7 @@ def _at_end_once(
     X = P[np.hypot(*(px - p).T) <= 1.0].mean(axis=0)
     models = [tr.camera_model(tr.capture(f, des.camera), "world") for f, _ in anchors]
     centres = np.array([_centre_of(m) for m in models])
-    focal = [_focal_towards(m, X) for m in models]
+    focal = [focal_towards(m, X) for m in models]
     ends = np.vstack([centres[1:], _centre_of(model)[None]])
     got = link_offset_sum(
         centres, focal, ends, P, X, half_px=half, other_surface_m=_OTHER_SURFACE_M
@@ -324,7 +324,7 @@ def _residual_job(name: str) -> list[tuple[float, float, float, float]]:
     from rovertrack.datasets import open_traverse
     from rovertrack.geometry import apply, invert
     from rovertrack.tracking import TrackerParams, relief
-    from rovertrack.tracking.run import _Runner
+    from rovertrack.tracking.run_state import Runner
 
     # The stereo relief's per-pixel disparities, before its quadratic (its last pass).
     seen: dict[str, Any] = {}
@@ -341,7 +341,7 @@ def _residual_job(name: str) -> list[tuple[float, float, float, float]]:
     grid = np.stack([du.ravel(), dv.ravel()], -1)
     out = []
     with open_traverse(_traverses.ensure(name)) as tr:
-        runner = _Runner(tr, TrackerParams(), 0.012, False)
+        runner = Runner(tr, TrackerParams(), 0.012, False)
         for cap in (c for c in tr.captures if c.camera == "mast_left"):
             t = np.asarray(cap.target_pixel_true, dtype=np.float64)
             ranges = tr.depth(cap)

@@ -71,13 +71,9 @@ def track(
     """
     from rovertrack.datasets import open_traverse
     from rovertrack.fileio import ensure_dir
+    from rovertrack.results.tracks import write_results
     from rovertrack.tracking.params import load_params
-    from rovertrack.tracking.run import (
-        checks_skipped,
-        make_method,
-        track_traverse,
-        write_results,
-    )
+    from rovertrack.tracking.run import checks_skipped, make_method, track_traverse
 
     params = load_params(params_file, overrides)
     make_method(method, params)  # an unknown method fails before the traverse is read

@@ -2,7 +2,7 @@
 
 :func:`draw_overlay` draws on the image (stretched between its 1st and 99.5th percentiles for
 display; the 12-bit data would look black or washed out otherwise), from one ``frames.csv`` row
-(:mod:`rovertrack.pipeline.frames`):
+(:mod:`rovertrack.results.frames`):
 
 * yellow: the predicted pixel (a cross), the search window around it (the tracker's
   ``search_half_size``) and, when the row carries the prediction covariance (columns
@@ -91,7 +91,7 @@ def draw_overlay(
         The image the row answers (float in [0, 1] or integers); None when it could not be
         read (the row's status is then ``missing_image``).
     row : mapping
-        Typed ``frames.csv`` row (:func:`rovertrack.pipeline.frames.read_frames`).
+        Typed ``frames.csv`` row (:func:`rovertrack.results.frames.read_frames`).
     shape : (h, w), optional
         Size of the placeholder when ``image`` is None (default 512x512).
     min_size_px : int

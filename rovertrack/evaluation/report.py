@@ -25,7 +25,7 @@ import numpy as np
 
 from rovertrack.errors import DatasetError
 from rovertrack.fileio import atomic_write_text, read_text
-from rovertrack.pipeline.frames import FRAMES_NAME, read_frames
+from rovertrack.results.frames import FRAMES_NAME, read_frames
 
 __all__ = ["REPORT_NAME", "run_folders", "write_report"]
 

@@ -24,7 +24,7 @@ from rovertrack.errors import DatasetError
 from rovertrack.evaluation.overlays import STATUS_COLOURS
 from rovertrack.evaluation.report import run_folders
 from rovertrack.fileio import atomic_output
-from rovertrack.pipeline.frames import read_frames
+from rovertrack.results.frames import read_frames
 
 __all__ = ["VideoSummary", "compose_frame", "write_video"]
 

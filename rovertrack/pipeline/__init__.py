@@ -8,7 +8,7 @@ Per traverse (:func:`run_traverse`, :mod:`~rovertrack.pipeline.traverse_run`):
 4. **base-placement tracking** in the body cameras;
 
 (1-4 are :func:`rovertrack.tracking.iter_track_traverse`, one result per image as it finishes,
-streamed to ``frames.csv`` with the truth, :mod:`~rovertrack.pipeline.frames`, and drawn into
+streamed to ``frames.csv`` with the truth, :mod:`rovertrack.results.frames`, and drawn into
 ``overlays/``); then
 
 5. **metrics** against the ground truth (``metrics.json``,
@@ -31,20 +31,16 @@ from rovertrack.pipeline.batch import (
     format_summary,
     run_batch,
 )
-from rovertrack.pipeline.frames import FRAME_COLUMNS, read_frames, row_to_result
 from rovertrack.pipeline.traverse_run import TraverseOutcome, Work, run_traverse
 
 __all__ = [
     "EXIT_OK",
     "EXIT_PROBLEMS",
-    "FRAME_COLUMNS",
     "BatchOutcome",
     "TraverseOutcome",
     "Work",
     "default_traverse",
     "format_summary",
-    "read_frames",
-    "row_to_result",
     "run_batch",
     "run_traverse",
 ]

@@ -9,7 +9,7 @@ The state records, atomically after every step:
 * ``tracking``: ``done`` once the last result is in ``frames.csv``, with the file's SHA-256 and
   row count (a ``frames.csv`` that does not match is tracked again) and the seconds it took.
 * ``overlays``: for each overlay PNG, the content key of the row it was drawn from
-  (:func:`rovertrack.pipeline.frames.content_key`: everything but the timings) and the PNG's
+  (:func:`rovertrack.results.frames.content_key`: everything but the timings) and the PNG's
   SHA-256. A PNG is kept when its row's key and its bytes are unchanged.
 * ``metrics``: the SHA-256 of the ``frames.csv`` ``metrics.json`` was computed from.
 

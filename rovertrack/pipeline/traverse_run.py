@@ -4,7 +4,7 @@
 approach tracking in the mast camera -> handoff -> base-placement tracking in the body cameras)
 and, as each image finishes:
 
-* appends its row (:mod:`rovertrack.pipeline.frames`) and rewrites ``frames.csv`` atomically,
+* appends its row (:mod:`rovertrack.results.frames`) and rewrites ``frames.csv`` atomically,
   so the file always holds the complete rows of the images done so far (never a partial line);
   ``state.json`` says when the last one is in (:mod:`rovertrack.pipeline.state`);
 * draws its overlay (``overlays/FRAME_CAMERA.png``, :func:`rovertrack.evaluation.overlays.
@@ -34,14 +34,6 @@ from typing import Any
 from rovertrack import __version__
 from rovertrack.errors import DatasetError
 from rovertrack.fileio import atomic_write_text, ensure_dir
-from rovertrack.pipeline.frames import (
-    FRAMES_NAME,
-    as_written,
-    content_key,
-    format_rows,
-    frame_row,
-    read_frames,
-)
 from rovertrack.pipeline.outdir import commit, prepare
 from rovertrack.pipeline.state import (
     RunState,
@@ -53,6 +45,14 @@ from rovertrack.pipeline.state import (
     sha256_text,
 )
 from rovertrack.provenance import provenance
+from rovertrack.results.frames import (
+    FRAMES_NAME,
+    as_written,
+    content_key,
+    format_rows,
+    frame_row,
+    read_frames,
+)
 from rovertrack.tracking.params import TrackerParams
 
 __all__ = ["ERROR_NAME", "METRICS_NAME", "Progress", "TraverseOutcome", "Work", "run_traverse"]

@@ -1,8 +1,9 @@
 """Tracking results on disk: ``results.csv``, ``params.json``, ``provenance.json``.
 
-:func:`write_results` writes one row per image (:data:`~rovertrack.tracking.result.RESULT_COLUMNS`)
-and the parameters and provenance of the run, every file atomically; :func:`read_results` reads
-the rows back into :class:`~rovertrack.tracking.result.TrackResult` values.
+``rovertrack track``'s output. :func:`write_results` writes one row per image
+(:data:`~rovertrack.tracking.result.RESULT_COLUMNS`) and the parameters and provenance of the
+run, every file atomically; :func:`read_results` reads the rows back into
+:class:`~rovertrack.tracking.result.TrackResult` values.
 """
 
 from __future__ import annotations

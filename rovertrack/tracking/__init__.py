@@ -16,8 +16,10 @@ Stages, in the order the tracker runs them on each new image:
   :mod:`~rovertrack.tracking.params` holds every tunable parameter (:class:`TrackerParams`).
 * :mod:`~rovertrack.tracking.result`: :class:`TrackResult`, one per image: pixel, warp, status
   (tracked / fallback / lost) with a reason, scores and timings.
-* :mod:`~rovertrack.tracking.run`: :func:`track_traverse` over a traverse: designation,
-  predictions from the pose estimate, the 3D check with the stereo partner, the body cameras.
+* :mod:`~rovertrack.tracking.run`: :func:`track_traverse` over a traverse, its stages in order
+  (``run_designation``, ``run_approach``, ``run_near``, ``handoff_start``, ``run_body``,
+  sharing ``run_state``): designation, predictions from the pose estimate, the 3D check with
+  the stereo partner, the body cameras. The results go to disk with :mod:`rovertrack.results`.
 * :mod:`~rovertrack.tracking.baselines`: the same interface around NCC with template
   magnification (MER), OpenCV CSRT / KCF / MOSSE / MedianFlow, and ECC-affine.
 """
@@ -28,13 +30,7 @@ from rovertrack.tracking.ncc import NccMatch, ncc_map, ncc_search
 from rovertrack.tracking.params import TrackerParams, load_params
 from rovertrack.tracking.pyramid import build_pyramid, from_level, to_level, valid_mask
 from rovertrack.tracking.result import RESULT_COLUMNS, TRACK_STATUSES, TrackResult, TrackStatus
-from rovertrack.tracking.run import (
-    iter_track_traverse,
-    make_method,
-    read_results,
-    track_traverse,
-    write_results,
-)
+from rovertrack.tracking.run import iter_track_traverse, make_method, track_traverse
 from rovertrack.tracking.tracker import Tracker, TrackerLike, search_window
 
 __all__ = [
@@ -59,11 +55,9 @@ __all__ = [
     "make_tracker",
     "ncc_map",
     "ncc_search",
-    "read_results",
     "search_window",
     "to_level",
     "track_affine",
     "track_traverse",
     "valid_mask",
-    "write_results",
 ]

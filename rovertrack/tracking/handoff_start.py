@@ -42,7 +42,7 @@ if TYPE_CHECKING:
     from rovertrack.datasets import Capture
     from rovertrack.handoff.handoff import HandoffParams
     from rovertrack.handoff.stereo import StereoCloud
-    from rovertrack.tracking.run import _Runner
+    from rovertrack.tracking.run_state import Runner
     from rovertrack.tracking.tracker import TrackerLike
 
 __all__ = ["START_REASON", "mast_cloud", "start_body_tracker"]
@@ -56,7 +56,7 @@ _CLOUDS: weakref.WeakKeyDictionary[Any, dict[tuple[int, str], tuple[Any, str]]] 
 )
 
 
-def _params(run: _Runner, cap: Capture) -> HandoffParams:
+def _params(run: Runner, cap: Capture) -> HandoffParams:
     from rovertrack.handoff.handoff import scaled_params
 
     assert run.target is not None
@@ -65,7 +65,7 @@ def _params(run: _Runner, cap: Capture) -> HandoffParams:
     return dataclasses.replace(p, saturation=run.params.saturation)
 
 
-def mast_cloud(run: _Runner, params: HandoffParams) -> tuple[StereoCloud | None, str]:
+def mast_cloud(run: Runner, params: HandoffParams) -> tuple[StereoCloud | None, str]:
     """The dense stereo cloud of the mast capture where the target was last verified.
 
     Cached per run and capture. Returns ``(cloud, "")`` or ``(None or a failed cloud,
@@ -86,7 +86,7 @@ def mast_cloud(run: _Runner, params: HandoffParams) -> tuple[StereoCloud | None,
 
 
 def start_body_tracker(
-    run: _Runner,
+    run: Runner,
     tracker: TrackerLike,
     cap: Capture,
     method: str,
@@ -198,7 +198,7 @@ def start_body_tracker(
 
 
 def _finish(
-    run: _Runner,
+    run: Runner,
     tracker: TrackerLike,
     cap: Capture,
     pred: Any,

@@ -11,7 +11,7 @@ from click.testing import CliRunner
 
 from rovertrack.cli import main as cli_main
 from rovertrack.cli.main import cli
-from rovertrack.tracking.run import read_results
+from rovertrack.results.tracks import read_results
 
 FAST = ["--preset", "small", "--set", "scenario.target_range_m=3", "--set",
         "scenario.base_placement_moves=1"]  # fmt: skip

@@ -10,7 +10,7 @@ import pytest
 
 from rovertrack.errors import DatasetError
 from rovertrack.evaluation.video import compose_frame, write_video
-from rovertrack.pipeline.frames import read_frames
+from rovertrack.results.frames import read_frames
 
 
 def test_video_is_h264_with_one_frame_per_row(small_run: Path, tmp_path: Path) -> None:

@@ -13,7 +13,7 @@ import pytest
 from rovertrack.errors import DatasetError, RovertrackError
 from rovertrack.pipeline import batch
 from rovertrack.pipeline.batch import default_traverse, format_summary, run_batch
-from rovertrack.pipeline.frames import read_frames
+from rovertrack.results.frames import read_frames
 
 
 def test_two_traverses_in_parallel(small_traverse: Path, tmp_path: Path) -> None:

@@ -27,9 +27,9 @@ from rovertrack.datasets import validate_traverse
 from rovertrack.datasets.images import read_image, write_image
 from rovertrack.errors import DatasetError
 from rovertrack.pipeline.batch import run_batch
-from rovertrack.pipeline.frames import read_frames, timing_columns
 from rovertrack.pipeline.outdir import partial_path
 from rovertrack.pipeline.traverse_run import run_traverse
+from rovertrack.results.frames import read_frames, timing_columns
 from tests.pipeline.conftest import copy_traverse
 
 Rows = list[dict[str, str]]

@@ -17,9 +17,9 @@ import cv2
 import numpy as np
 import pytest
 
-from rovertrack.pipeline.frames import FRAME_COLUMNS, read_frames, timing_columns
 from rovertrack.pipeline.outdir import partial_path
 from rovertrack.pipeline.traverse_run import run_traverse
+from rovertrack.results.frames import FRAME_COLUMNS, read_frames, timing_columns
 from tests.pipeline.conftest import copy_traverse
 
 VOLATILE = ("runtime_s", "provenance", "timing")

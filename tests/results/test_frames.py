@@ -1,4 +1,4 @@
-"""Tests of rovertrack.pipeline.frames (the frames.csv rows, their round trip and errors)."""
+"""Tests of rovertrack.results.frames (the frames.csv rows, their round trip and errors)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rovertrack.errors import DatasetError
-from rovertrack.pipeline.frames import (
+from rovertrack.results.frames import (
     FRAME_COLUMNS,
     as_written,
     content_key,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -15,9 +14,10 @@ from rovertrack.errors import ConfigError, DatasetError, ShapeError
 from rovertrack.sim.config import load_config
 from rovertrack.sim.scenario import simulate
 from rovertrack.tracking import run as run_module
+from rovertrack.tracking import run_body, run_near, run_state
 from rovertrack.tracking.params import TrackerParams
 from rovertrack.tracking.result import TrackResult
-from rovertrack.tracking.run import read_results, track_traverse, write_results
+from rovertrack.tracking.run import track_traverse
 from rovertrack.tracking.tracker import Tracker
 
 # A 3 m approach in 0.5 m steps: 512x512 mast images (the 256x256 of the small preset are too
@@ -85,35 +85,6 @@ def test_body_camera_is_started_at_the_handoff_and_tracked(
         # The handoff (mast dense stereo rendered into the hazcam, then matched) carries the
         # mast's own error at the handoff stop: a pixel at most on this short approach.
         assert error_px(clear, r) < 1.0, (r.frame, error_px(clear, r))
-
-
-def test_results_are_written_and_read_back(
-    clear_results: list[TrackResult], tmp_path: Path
-) -> None:
-    path = write_results(clear_results, tmp_path / "out", params=PARAMS,
-                         provenance={"traverse": "clear"})  # fmt: skip
-    assert path == tmp_path / "out" / "results.csv"
-    back = read_results(tmp_path / "out")
-    assert len(back) == len(clear_results)
-    for a, b in zip(clear_results, back, strict=True):
-        ra, rb = a.to_row(), b.to_row()
-        for k, v in ra.items():
-            assert rb[k] == v or (isinstance(v, float) and math.isnan(v) and math.isnan(rb[k]))
-    params = json.loads((tmp_path / "out" / "params.json").read_text())
-    assert TrackerParams.from_mapping(params) == PARAMS
-    prov = json.loads((tmp_path / "out" / "provenance.json").read_text())
-    assert prov["traverse"] == "clear" and prov["methods"] == ["rovertrack"] and prov["version"]
-
-
-def test_bad_results_file_names_the_line(tmp_path: Path, clear_results: list[TrackResult]) -> None:
-    path = write_results(clear_results[:3], tmp_path)
-    lines = path.read_text().splitlines()
-    lines[2] = lines[2].replace(",tracked,", ",great,", 1)
-    path.write_text("\n".join(lines) + "\n")
-    with pytest.raises(DatasetError, match=r"results\.csv: line 3: status"):
-        read_results(path)
-    with pytest.raises(DatasetError, match="cannot read"):
-        read_results(tmp_path / "missing.csv")
 
 
 # --------------------------------------------------------------------------- failures
@@ -291,7 +262,7 @@ def test_body_tracker_starts_only_at_a_verified_handoff(
     monkeypatch.setattr(run_module, "make_method", make)
     failed = ncc.NccMatch("failed", "ncc_below_threshold", np.full(2, np.nan), 0.1, math.nan)
     monkeypatch.setattr(ncc, "ncc_search", lambda *a, **k: failed)
-    assert handoff_start.start_body_tracker is run_module.start_body_tracker
+    assert handoff_start.start_body_tracker is run_body.start_body_tracker
     results = track_traverse(clear, params=PARAMS)
     body = [r for r in results if r.camera == "hazcam_front_left"]
     assert body and all(r.status != "tracked" for r in body)
@@ -355,7 +326,7 @@ def test_relief_correction_moves_only_close_answers(
             centre = model.unproject([(model.width - 1) / 2, (model.height - 1) / 2])[0]
             assert clear.target_world is not None
             r = float(np.linalg.norm(clear.target_world - centre))
-            px_per_m = run_module._focal_towards(model, clear.target_world) / r
+            px_per_m = run_near.focal_towards(model, clear.target_world) / r
             assert 0.3 <= move <= 1.1 * 0.010 * px_per_m, (a.frame, move)
         else:
             assert move == 0.0, (a.frame, a.reason, move)
@@ -401,7 +372,7 @@ def test_the_rerun_repeats_the_first_runs_3d_rejections(
 ) -> None:
     """An earlier image the 3D check rejected in the first run is undone in the rerun too
     (Tracker.reject_last, once per run), so both trackers saw the same images."""
-    real_check = run_module._Runner.check
+    real_check = run_state.Runner.check
     undone: list[int] = []
     real_reject = Tracker.reject_last
 
@@ -421,7 +392,7 @@ def test_the_rerun_repeats_the_first_runs_3d_rejections(
         undone.append(id(self))
         real_reject(self)
 
-    monkeypatch.setattr(run_module._Runner, "check", check)
+    monkeypatch.setattr(run_state.Runner, "check", check)
     monkeypatch.setattr(Tracker, "reject_last", reject)
     got = track_traverse(clear, params=PARAMS)
     assert any("relief_rerun" in r.reason.split("+") for r in got)
@@ -438,7 +409,7 @@ def test_a_rerun_without_near_stereo_leaves_the_first_run(
     real = stereo.dense_stereo
 
     def failing(*args: Any, params: Any = None, **kwargs: Any) -> Any:
-        if params is not None and params.roi_half_px == run_module._RERUN_REACH_PX:
+        if params is not None and params.roi_half_px == run_near._RERUN_REACH_PX:
             return stereo._failed("all_invalid_disparity", None)
         return real(*args, params=params, **kwargs)
 

@@ -97,5 +97,3 @@ class RectificationCache:
             self.hits += 1
             self._pairs.move_to_end(key)
         return base.moved(T, left, right)
-
-

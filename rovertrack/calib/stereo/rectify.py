@@ -13,7 +13,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from rovertrack.calib.base import CameraModel, FloatArray, as_pixels
+from rovertrack.calib.base import CameraModel, FloatArray
 from rovertrack.calib.cahv import CAHV
 from rovertrack.errors import CalibrationError, ShapeError
 
@@ -553,4 +553,3 @@ def rectify_pair(
         nominal_range_m=float(nominal_range_m),
         principal_point_px=None if not np.any(centre) else (cx, cy),
     )
-

@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rovertrack.calib.base import CameraModel, FloatArray, as_pixels
-from rovertrack.errors import ShapeError
+from rovertrack.errors import CalibrationError, ShapeError
 
 __all__ = ["Triangulation", "triangulate"]
 
@@ -124,6 +124,7 @@ def triangulate(
 
     Examples
     --------
+    >>> from rovertrack.calib.cahv import CAHV
     >>> K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
     >>> T = np.eye(4); T[0, 3] = 0.2
     >>> cl = CAHV.from_intrinsics(K, np.eye(4), width=640, height=480)
@@ -241,4 +242,3 @@ def triangulate(
         valid=valid.reshape(lead),
         reason=reason.reshape(lead),
     )
-
