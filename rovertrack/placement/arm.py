@@ -231,11 +231,25 @@ class Arm:
         Rows 0-2: the tool point's velocity (m/rad, base frame); rows 3-4: the rate of the
         approach axis ``a`` (tool +z) along the tool's x and y axes (``omega x a``, rad/rad).
         """
-        T = self.fk(q)
-        J = self.jacobian(q)
-        a = T[:3, 2]
-        da = np.cross(J[3:].T, a).T  # omega x a, per joint: (3, n)
-        return np.vstack([J[:3], T[:3, 0] @ da, T[:3, 1] @ da])
+        qa = self._q(q)
+        return self._task_jacobian(qa, self._fk(qa))
+
+    def _fk(self, q: FloatArray) -> FloatArray:
+        pin = self._pin
+        pin.forwardKinematics(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        return np.array(self.data.oMf[self.tool_id].homogeneous, dtype=np.float64)
+
+    def _task_jacobian(self, q: FloatArray, T: FloatArray) -> FloatArray:
+        pin = self._pin
+        J = pin.computeFrameJacobian(
+            self.model, self.data, q, self.tool_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        )
+        x, y = T[:3, 0], T[:3, 1]
+        # d(a)/dq = omega x a; its components on x and y: x.(w x a) = w.(a x x) = w.y, and
+        # y.(w x a) = w.(a x y) = -w.x (a right-handed tool frame).
+        Jw = J[3:]
+        return np.vstack([J[:3], y @ Jw, -(x @ Jw)])
 
     def manipulability(self, q: ArrayLike) -> float:
         """Yoshikawa's ``sqrt(det(J J^T))`` of :meth:`task_jacobian` (0 at a singularity)."""
@@ -261,8 +275,8 @@ class Arm:
     # ------------------------------------------------------------------ inverse kinematics
     def _error(
         self, q: FloatArray, p: FloatArray, a_goal: FloatArray
-    ) -> tuple[FloatArray, float, float]:
-        T = self.fk(q)
+    ) -> tuple[FloatArray, float, float, FloatArray]:
+        T = self._fk(q)
         a = T[:3, 2]
         c = float(np.clip(a @ a_goal, -1.0, 1.0))
         angle = math.acos(c)
@@ -273,7 +287,7 @@ class Arm:
             norm = 1.0
         e_axis = angle * perp / norm
         e = np.concatenate([p - T[:3, 3], [T[:3, 0] @ e_axis, T[:3, 1] @ e_axis]])
-        return e, float(np.linalg.norm(e[:3])), angle
+        return e, float(np.linalg.norm(e[:3])), angle, T
 
     def seeds(self) -> list[FloatArray]:
         """Starting configurations of :meth:`solve_ik`: the neutral pose, elbow and shoulder
@@ -385,7 +399,7 @@ class Arm:
         max_iter: int,
         damping: float,
     ) -> IKResult:
-        e, ep, ea = self._error(q, p, a)
+        e, ep, ea, T = self._error(q, p, a)
         it = 0
         history = [float(e @ e)]
         for it in range(1, max_iter + 1):
@@ -393,14 +407,14 @@ class Arm:
                 break  # no progress in ten steps: a limit or a local minimum
             if ep <= tol_m and ea <= tol_rad:
                 return IKResult("ok", "", q, ep, ea, it - 1)
-            J = self.task_jacobian(q)
+            J = self._task_jacobian(q, T)
             lam = damping * float(e @ e) + 1e-9
             dq = J.T @ np.linalg.solve(J @ J.T + lam * np.eye(5), e)
             q_new = np.clip(q + dq, self.lower, self.upper)
-            e_new, ep_new, ea_new = self._error(q_new, p, a)
+            e_new, ep_new, ea_new, T_new = self._error(q_new, p, a)
             if float(e_new @ e_new) > float(e @ e) and float(dq @ dq) < 1e-16:
                 break  # stuck against a limit
-            q, e, ep, ea = q_new, e_new, ep_new, ea_new
+            q, e, ep, ea, T = q_new, e_new, ep_new, ea_new, T_new
             history.append(float(e @ e))
         ok = ep <= tol_m and ea <= tol_rad
         return IKResult("ok" if ok else "failed", "", q, ep, ea, it)
