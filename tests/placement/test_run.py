@@ -126,3 +126,20 @@ def test_bad_input_exits_2(arm_run: tuple[Path, Path], tmp_path: Path) -> None:
     res = CliRunner().invoke(cli, ["place", str(traverse), "--run", str(run), "--arm", str(bad)])
     assert res.exit_code == 2 and "bad.urdf: no revolute or prismatic joint" in res.output
     assert res.output.count("\n") == 1
+
+
+def test_the_arm_key_is_off_and_silent_in_the_presets(arm_run: tuple[Path, Path]) -> None:
+    from rovertrack.sim.config import load_config, to_dict
+    from rovertrack.sim.rover import default_rig
+
+    for preset in ("demo", "small"):
+        assert "arm" not in to_dict(load_config(preset))["rover"]  # provenance unchanged
+    assert to_dict(load_config("small", overrides=["rover.arm=true"]))["rover"]["arm"] is True
+    assert "arm" not in default_rig(mast_size=(8, 6), haz_size=(8, 6)).to_dict(
+        dict.fromkeys(["mast_left", "mast_right", "hazcam_front_left", "hazcam_front_right"], "m")
+    )
+    traverse, _ = arm_run
+    text = (traverse / "traverse.yaml").read_text()
+    assert "  arm: {urdf: arm/rocky8_arm.urdf, base_frame: arm_base, tool_frame: tool}" in text
+    rig = open_traverse(traverse).rig
+    assert rig.arm is not None and Path(rig.arm.urdf).is_file()
