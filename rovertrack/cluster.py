@@ -72,6 +72,7 @@ def connect_scheduler(
     timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
     *,
     option: str = "--scheduler",
+    local: str = "--workers",
 ) -> Any:
     """A :class:`distributed.Client` of the scheduler at ``address``, checked within ``timeout_s``.
 
@@ -84,6 +85,8 @@ def connect_scheduler(
         (refused connections are retried until then, for a scheduler that is starting up).
     option : str
         The option's name in messages.
+    local : str
+        The command's option for local processes, suggested when no scheduler answers.
 
     Returns
     -------
@@ -107,7 +110,7 @@ def connect_scheduler(
     distributed = import_distributed()
     deadline = time.monotonic() + timeout_s
     with _quiet_dask():
-        asyncio.run(_check(addr, where, timeout_s, deadline))
+        asyncio.run(_check(addr, where, timeout_s, deadline, local))
         left = max(deadline - time.monotonic(), 1.0)
         try:
             return distributed.Client(addr, timeout=left, set_as_default=False)
@@ -117,11 +120,13 @@ def connect_scheduler(
             raise ConfigError(msg) from None
 
 
-async def _check(addr: str, where: str, timeout_s: float, deadline: float) -> None:
+async def _check(
+    addr: str, where: str, timeout_s: float, deadline: float, local: str = "--workers"
+) -> None:
     """Reach the port, then ask the service for its identity, all before ``deadline``."""
     rest = addr.split("://", 1)[1]
     host, port = rest.rsplit(":", 1)
-    await _reach(host.strip("[]"), int(port), where, timeout_s, deadline)
+    await _reach(host.strip("[]"), int(port), where, timeout_s, deadline, local)
     try:
         identity = await asyncio.wait_for(_identity(addr), max(deadline - time.monotonic(), 0.01))
     except TimeoutError:
@@ -140,7 +145,9 @@ async def _check(addr: str, where: str, timeout_s: float, deadline: float) -> No
         raise ConfigError(msg)
 
 
-async def _reach(host: str, port: int, where: str, timeout_s: float, deadline: float) -> None:
+async def _reach(
+    host: str, port: int, where: str, timeout_s: float, deadline: float, local: str = "--workers"
+) -> None:
     """Open and close a TCP connection, retrying a refusal until ``deadline``."""
     pause = 0.05
     while True:
@@ -159,7 +166,7 @@ async def _reach(host: str, port: int, where: str, timeout_s: float, deadline: f
                 why = "connection refused"
             msg = (
                 f"{where}: cannot reach a dask scheduler within {timeout_s:g} s ({why}); start "
-                "one with `dask scheduler` and `dask worker ADDRESS`, or use --workers"
+                f"one with `dask scheduler` and `dask worker ADDRESS`, or use {local}"
             )
             raise ConfigError(msg) from None
         writer.close()

@@ -44,7 +44,28 @@ def default_cache_dir() -> Path:
     is_flag=True,
     help="Keep the work an earlier run finished (a traverse edited since is run again).",
 )
-@click.option("-j", "--jobs", type=click.IntRange(min=1), default=1, show_default=True)
+@click.option(
+    "-j",
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Local processes running traverses at once.",
+)
+@click.option(
+    "--scheduler",
+    metavar="ADDRESS",
+    help="Run each traverse on an existing dask cluster (tcp://host:8786; tls, ws, wss); "
+    "the workers write OUT, which must be on a filesystem they share, at the same path.",
+)
+@click.option(
+    "--connect-timeout",
+    "connect_timeout_s",
+    type=click.FloatRange(min=0.1),
+    default=5.0,
+    show_default=True,
+    help="Seconds to reach the dask scheduler (and a first worker) before failing.",
+)
 @click.option(
     "--cache-dir",
     type=click.Path(file_okay=False, path_type=Path),
@@ -53,6 +74,12 @@ def default_cache_dir() -> Path:
 )
 @range_options
 @click.option("-q", "--quiet", is_flag=True, help="No progress; print only the summary path.")
+@click.option(
+    "--progress",
+    "force_progress",
+    is_flag=True,
+    help="The progress bar on stderr even when it is not a terminal.",
+)
 def run(
     traverses: tuple[Path, ...],
     out: Path,
@@ -62,6 +89,8 @@ def run(
     joint_sigma_rad: float,
     resume: bool,
     jobs: int,
+    scheduler: str | None,
+    connect_timeout_s: float,
     cache_dir: Path | None,
     range_m: float | None,
     range_sigma_m: float | None,
@@ -70,6 +99,7 @@ def run(
     dem_origin: tuple[float, float, float] | None,
     use_depth: bool,
     quiet: bool,
+    force_progress: bool,
 ) -> None:
     """Run each TRAVERSE end to end: designation, approach tracking in the mast camera,
     handoff, base-placement tracking in the body cameras, metrics.
@@ -84,24 +114,42 @@ def run(
     Exit codes: 0 ok; 1 completed with problems (a missing image, an image that does not fit
     its camera's bits, a failed designation, a traverse that failed: the others still run);
     2 bad input (what `rovertrack validate` rejects without decoding images, with its message,
-    before any work).
+    before any work; also an unreachable --scheduler, one without workers, or workers that
+    cannot see OUT and the traverses). Progress: a bar on stderr (count, rate, ETA) on a
+    terminal or with --progress, one line per traverse elsewhere, nothing with --quiet.
 
     \b
-    Example:
+    Examples:
       rovertrack run out/t1 out/t2 -o out/run --jobs 2 --set ncc_min_score=0.7 --resume
+      rovertrack run /shared/t* -o /shared/run --scheduler tcp://10.0.0.5:8786
     """
     from rovertrack.pipeline import default_traverse, format_summary, run_batch
-    from rovertrack.pipeline.progress import ProgressLine
+    from rovertrack.progress import Progress, progress_mode
     from rovertrack.tracking.params import load_params
     from rovertrack.tracking.run import make_method
 
+    if quiet and force_progress:
+        raise click.UsageError("--quiet and --progress exclude each other")
+    if scheduler:
+        if jobs > 1:
+            msg = "--jobs and --scheduler exclude each other (the cluster's workers run traverses)"
+            raise click.UsageError(msg)
+        from rovertrack.cluster import scheduler_address
+
+        scheduler = scheduler_address(scheduler)  # a bad address fails before any work
     params = load_params(params_file, overrides)
     make_method(method, params)  # an unknown method fails before any work
     spec = range_spec(range_m, range_sigma_m, mesh, dem, dem_origin, use_depth)
     paths = list(traverses)
     if not paths:
-        say = None if quiet else ProgressLine().message
-        paths = [default_traverse(cache_dir or default_cache_dir(), say=say)]
+        from rovertrack.cli.sim import expected_stops
+        from rovertrack.sim.config import load_config
+
+        mode = progress_mode(quiet=quiet, force=force_progress)
+        stops = expected_stops(load_config("demo"))
+        with Progress(stops, "simulate", "stop", mode=mode) as bar:
+            where = cache_dir or default_cache_dir()
+            paths = [default_traverse(where, say=bar.message, on_stop=bar.step)]
     try:
         batch = run_batch(
             paths,
@@ -112,7 +160,10 @@ def run(
             joint_sigma_rad=joint_sigma_rad,
             resume=resume,
             quiet=quiet,
+            progress=force_progress,
             range_source=spec,
+            scheduler=scheduler or None,
+            connect_timeout_s=connect_timeout_s,
         )
     except KeyboardInterrupt:
         click.echo(f"\ninterrupted: finish with rovertrack run ... -o {out} --resume", err=True)

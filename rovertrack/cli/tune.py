@@ -91,6 +91,12 @@ EXIT_INTERRUPTED = 130
     help="Random trials before TPE models the results.",
 )
 @click.option("-q", "--quiet", is_flag=True, help="Print only the path of best_params.yaml.")
+@click.option(
+    "--progress",
+    "force_progress",
+    is_flag=True,
+    help="The progress bar on stderr even when it is not a terminal.",
+)
 def tune(
     traverses: tuple[Path, ...],
     out: Path,
@@ -107,6 +113,7 @@ def tune(
     seed: int | None,
     startup_trials: int,
     quiet: bool,
+    force_progress: bool,
 ) -> None:
     """Tune the tracker's parameters on TRAVERSE(s) with ground truth (optuna TPE).
 
@@ -116,12 +123,16 @@ def tune(
     as `rovertrack track --params`), OUT/trials.csv and OUT/report.html. Exits 2 on bad input
     (search space, traverse, unreachable scheduler or storage), 130 when interrupted: Ctrl-C
     lets the running trials finish, keeps every finished trial and writes the outputs (a
-    second Ctrl-C aborts at once).
+    second Ctrl-C aborts at once). Progress on stderr: a bar over the trials (count, rate, ETA,
+    the best value) on a terminal or with --progress, a line per trial elsewhere, nothing with
+    --quiet; stdout gets the results only.
 
     \b
     Example:
       rovertrack tune out/t1 out/t2 -o out/tune --trials 50 --objective p95 --workers 2
     """
+    if quiet and force_progress:
+        raise click.UsageError("--quiet and --progress exclude each other")
     if scheduler and workers > 1:
         msg = "--workers and --scheduler exclude each other (the cluster's workers run trials)"
         raise click.UsageError(msg)
@@ -130,6 +141,7 @@ def tune(
 
         scheduler = scheduler_address(scheduler)  # a bad address fails before any work
     from rovertrack.fileio import ensure_dir
+    from rovertrack.progress import Progress, progress_mode
     from rovertrack.tuning._deps import import_optuna
     from rovertrack.tuning.space import load_space
     from rovertrack.tuning.study import SweepConfig, storage_url
@@ -153,13 +165,19 @@ def tune(
         startup_trials=startup_trials,
     )
     best = [float("inf"), -1]
+    bar = Progress(None, "tune", "trial", mode=progress_mode(quiet=quiet, force=force_progress))
+
+    def started(before: int, to_run: int) -> None:
+        bar.grow(to_run)
+        if before:
+            bar.message(f"the study holds {before} finished trials; running {to_run} more")
+        bar.start()
 
     def progress(o: TrialOutcome) -> None:
         if o.state == "COMPLETE" and o.value < best[0]:
             best[:] = [o.value, o.number]
-        if not quiet:
-            what = f"{objective} {o.value:.3f} px" if o.state == "COMPLETE" else o.note
-            click.echo(f"trial {o.number} {o.state.lower()}: {what} (best {best[0]:.3f} px)")
+        what = f"{objective} {o.value:.3f} px" if o.state == "COMPLETE" else o.note
+        bar.step(f"trial {o.number} {o.state.lower()}: {what} (best {best[0]:.3f} px)")
 
     stop = threading.Event()
 
@@ -167,19 +185,25 @@ def tune(
         if stop.is_set():
             raise KeyboardInterrupt  # a second Ctrl-C: abort now (running trials fail)
         stop.set()
-        click.echo("interrupt: finishing the running trials (Ctrl-C again to abort)", err=True)
+        msg = "interrupt: finishing the running trials (Ctrl-C again to abort)"
+        if bar.mode == "off":
+            click.echo(msg, err=True)
+        else:
+            bar.message(msg)
 
     previous = signal.signal(signal.SIGINT, on_sigint)
     try:
-        summary = run_sweep(
-            config,
-            n_trials,
-            workers=workers,
-            scheduler=scheduler,
-            connect_timeout_s=connect_timeout_s,
-            on_trial=progress,
-            stop=stop.is_set,
-        )
+        with bar:
+            summary = run_sweep(
+                config,
+                n_trials,
+                workers=workers,
+                scheduler=scheduler,
+                connect_timeout_s=connect_timeout_s,
+                on_trial=progress,
+                stop=stop.is_set,
+                on_start=started,
+            )
     finally:
         signal.signal(signal.SIGINT, previous)
     interrupted = stop.is_set()

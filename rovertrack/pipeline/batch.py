@@ -28,17 +28,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rovertrack.errors import DatasetError, OutputError, RovertrackError
+from rovertrack.cluster import DEFAULT_CONNECT_TIMEOUT_S
+from rovertrack.errors import ConfigError, DatasetError, OutputError, RovertrackError
 from rovertrack.fileio import atomic_write_text, ensure_dir
 from rovertrack.pipeline.checks import check_traverse
 from rovertrack.pipeline.outdir import partial_path
-from rovertrack.pipeline.progress import ProgressLine
 from rovertrack.pipeline.traverse_run import (
     ERROR_NAME,
     METRICS_NAME,
     TraverseOutcome,
     run_traverse,
 )
+from rovertrack.progress import Progress, progress_mode
 from rovertrack.provenance import provenance
 from rovertrack.tracking.params import TrackerParams
 
@@ -76,14 +77,20 @@ class BatchOutcome:
 
 
 def default_traverse(
-    cache_dir: str | Path, *, preset: str = "demo", say: Callable[[str], None] | None = None
+    cache_dir: str | Path,
+    *,
+    preset: str = "demo",
+    say: Callable[[str], None] | None = None,
+    on_stop: Callable[[str], None] | None = None,
 ) -> Path:
     """The embedded default traverse, simulated into ``cache_dir/PRESET`` the first time.
 
     A traverse already there that was simulated with the same configuration is reused
     (:func:`rovertrack.sim.scenario.made_with`); otherwise it is simulated again (the demo
-    preset takes about 45 s; ``say`` gets a line before and after each stop).
+    preset takes about 45 s; ``say`` gets a line before, ``on_stop`` (default ``say``) one
+    after each stop).
     """
+    on_stop = say if on_stop is None else on_stop
     from rovertrack.sim.config import load_config
     from rovertrack.sim.scenario import made_with, simulate
 
@@ -93,7 +100,7 @@ def default_traverse(
         if say is not None:
             say(f"simulating the {preset} traverse into {path} (once; it is cached) ...")
         path.parent.mkdir(parents=True, exist_ok=True)
-        simulate(cfg, path, overwrite=True, progress=say)
+        simulate(cfg, path, overwrite=True, progress=on_stop)
     return path
 
 
@@ -131,14 +138,17 @@ class _Job:
     params: TrackerParams
     joint_sigma_rad: float
     resume: bool
-    show_progress: bool
     command: list[str]
     range_source: Any = None  # a RangeSpec for designations without a stereo partner
 
 
-def _run_job(job: _Job) -> TraverseOutcome:
-    """One traverse; any failure becomes a ``"failed"`` outcome (the batch goes on)."""
-    err_path = job.out_dir / ERROR_NAME
+def _run_job(
+    job: _Job, progress: Callable[[str, str, int, int], None] | None = None
+) -> TraverseOutcome:
+    """One traverse; any failure becomes a ``"failed"`` outcome (the batch goes on).
+
+    Module-level and picklable with its job: the local processes and the dask workers run it.
+    """
     try:
         out = run_traverse(
             job.traverse,
@@ -148,7 +158,7 @@ def _run_job(job: _Job) -> TraverseOutcome:
             params=job.params,
             joint_sigma_rad=job.joint_sigma_rad,
             resume=job.resume,
-            progress=ProgressLine() if job.show_progress else None,
+            progress=progress,
             command=job.command,
             check_inputs=False,  # run_batch checked every traverse before any work
             range_source=job.range_source,
@@ -159,6 +169,13 @@ def _run_job(job: _Job) -> TraverseOutcome:
         error = traceback.format_exc()
     else:
         return out
+    return _failed(job, error)
+
+
+def _failed(job: _Job, error: str) -> TraverseOutcome:
+    """The ``"failed"`` outcome of ``job``, its error and where its outputs are written to
+    ``OUT/NAME/error.txt``."""
+    err_path = job.out_dir / ERROR_NAME
     kept = (job.out_dir / METRICS_NAME).is_file()
     part = partial_path(job.out_dir)
     where = (
@@ -220,9 +237,12 @@ def run_batch(
     joint_sigma_rad: float = 0.012,
     resume: bool = False,
     quiet: bool = False,
+    progress: bool = False,
     command: list[str] | None = None,
     names: Sequence[str] | None = None,
     range_source: Any = None,
+    scheduler: str | None = None,
+    connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
 ) -> BatchOutcome:
     """Run every traverse into ``out_dir/NAME`` and write the summary; see the module docstring.
 
@@ -233,9 +253,19 @@ def run_batch(
     jobs : int
         Processes to run traverses in (1: in this process).
     quiet : bool
-        No progress lines on stderr.
+        No progress on stderr at all.
+    progress : bool
+        A progress bar on stderr even when it is not a terminal (:mod:`rovertrack.progress`;
+        by default a bar on a terminal, one line per traverse elsewhere).
     names : sequence of str, optional
         Output-folder names, one per traverse (default :func:`traverse_names`).
+    scheduler : str, optional
+        Address of a dask scheduler (``tcp://host:8786``): each traverse runs as a task on its
+        workers, which write into ``out_dir`` (a filesystem they share, at the same path;
+        :mod:`~rovertrack.pipeline.on_dask` checks it before any work). Excludes ``jobs > 1``.
+    connect_timeout_s : float
+        Seconds to reach the scheduler (:func:`rovertrack.cluster.connect_scheduler`) and to
+        wait for a first worker.
     method, params, joint_sigma_rad, resume, command, range_source
         As :func:`~rovertrack.pipeline.traverse_run.run_traverse`.
 
@@ -246,12 +276,18 @@ def run_batch(
         that ``rovertrack validate`` rejects without decoding a file (its message).
     OutputError
         Before any work, for an ``out_dir`` that cannot be written, an ``OUT/NAME`` that is a
-        file.
+        file, an ``out_dir`` or traverse the dask workers cannot see.
+    ConfigError
+        Before any work, for a scheduler that cannot be reached, has no workers, or whose
+        workers cannot run rovertrack; ``jobs > 1`` with a scheduler.
     """
     paths = [Path(t) for t in traverses]
     if not paths:
         msg = "traverses: expected at least one traverse folder, got none"
         raise DatasetError(msg)
+    if scheduler is not None and jobs > 1:
+        msg = f"jobs: {jobs} local processes and a dask scheduler exclude each other"
+        raise ConfigError(msg)
     for p in paths:
         check_traverse(p)
     out = Path(out_dir)
@@ -264,31 +300,64 @@ def run_batch(
     ensure_dir(out, probe=True)  # a read-only or misplaced OUT fails here, before any work
     for n in names:
         _check_output(out / n)
-    parallel = jobs > 1 and len(paths) > 1
-    show = not quiet and not parallel
+    if scheduler is not None:  # the workers' folders differ: absolute paths, the same for all
+        paths, out = [p.resolve() for p in paths], out.resolve()
     todo = [
-        _Job(p, out / n, n, method, params, joint_sigma_rad, resume, show, cmd, range_source)
+        _Job(p, out / n, n, method, params, joint_sigma_rad, resume, cmd, range_source)
         for p, n in zip(paths, names, strict=True)
     ]
-    say = None if quiet else ProgressLine().message
+    client = None
+    if scheduler is not None:
+        from rovertrack.cluster import connect_scheduler
+        from rovertrack.pipeline.on_dask import check_workers
+
+        client = connect_scheduler(scheduler, connect_timeout_s, local="--jobs")
+    try:
+        if client is not None:
+            check_workers(client, out, paths, timeout_s=connect_timeout_s)
+        mode = progress_mode(quiet=quiet, force=progress)
+        with Progress(len(todo), "run", "traverse", mode=mode) as bar:
+            bar.start()
+            outcomes = _run_all(todo, jobs, client, bar)
+            for o in outcomes:
+                if resume and o.work.note and o.work.note != "no earlier run":
+                    bar.message(f"{o.name}: {o.work.note}")
+    finally:
+        if client is not None:
+            client.close()
+    return _write_summary(outcomes, out, cmd, bar.message)
+
+
+def _run_all(todo: list[_Job], jobs: int, client: Any, bar: Progress) -> list[TraverseOutcome]:
+    """Every job's outcome, in input order: in this process, in ``jobs`` spawned processes, or
+    as tasks of the dask ``client``; ``bar`` steps as each traverse finishes."""
     outcomes: list[TraverseOutcome | None] = [None] * len(todo)
-    if parallel:
+
+    def finished(i: int, o: TraverseOutcome) -> None:
+        outcomes[i] = o
+        bar.step(f"{o.name}: {o.status}")
+
+    if client is not None:
+        from rovertrack.pipeline.on_dask import run_on_dask
+
+        def lost(i: int, error: str) -> None:  # the task itself failed: a worker died
+            finished(i, _failed(todo[i], error))
+
+        run_on_dask(client, _run_job, todo, finished, lost, key_prefix="rovertrack-run")
+    elif jobs > 1 and len(todo) > 1:
         ctx = multiprocessing.get_context("spawn")
         with concurrent.futures.ProcessPoolExecutor(min(jobs, len(todo)), mp_context=ctx) as ex:
             futures = {ex.submit(_run_job, j): i for i, j in enumerate(todo)}
-            for k, fut in enumerate(concurrent.futures.as_completed(futures), start=1):
-                i = futures[fut]
-                outcomes[i] = fut.result()
-                if say is not None:
-                    say(f"[{k}/{len(todo)}] {todo[i].name}: {outcomes[i].status}")  # type: ignore[union-attr]
+            for fut in concurrent.futures.as_completed(futures):
+                finished(futures[fut], fut.result())
     else:
+
+        def images(name: str, stage: str, done: int, total: int) -> None:
+            bar.note(f"{name}: {stage} {done}/{total}")
+
         for i, j in enumerate(todo):
-            outcomes[i] = _run_job(j)
-    done = [o for o in outcomes if o is not None]
-    for o in done:
-        if resume and say is not None and o.work.note and o.work.note != "no earlier run":
-            say(f"{o.name}: {o.work.note}")
-    return _write_summary(done, out, cmd, say)
+            finished(i, _run_job(j, images if bar.mode == "bar" else None))
+    return [o for o in outcomes if o is not None]
 
 
 def _earlier_rows(json_path: Path, out: Path) -> tuple[list[dict[str, Any]], str]:

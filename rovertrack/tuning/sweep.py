@@ -131,6 +131,7 @@ def run_sweep(
     connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
     on_trial: Callable[[TrialOutcome], None] | None = None,
     stop: Callable[[], bool] | None = None,
+    on_start: Callable[[int, int], None] | None = None,
 ) -> SweepSummary:
     """Run the trials the study lacks to hold ``n_trials`` finished ones.
 
@@ -151,6 +152,9 @@ def run_sweep(
     stop : callable, optional
         Polled while trials run; once it returns True no new trial starts, the running ones
         finish (and are stored), and the sweep returns (the CLI's Ctrl-C).
+    on_start : callable, optional
+        Called once before the first trial with the finished trials the study held and the
+        number of trials to run now (a progress bar's total).
 
     Raises
     ------
@@ -176,6 +180,8 @@ def run_sweep(
         study = open_study(config)
         before = finished_trials(study)
         indices = range(before, max(before, n_trials))
+        if on_start is not None:
+            on_start(before, len(indices))
         task = functools.partial(run_trial, config)
         if client is not None:
             _on_dask(client, task, indices, report, halt)

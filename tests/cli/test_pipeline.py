@@ -34,7 +34,7 @@ def test_run_report_video_and_resume(traverse: Path, tmp_path: Path) -> None:
     assert lines[0].split()[:2] == ["traverse", "status"]
     assert lines[1].split()[:2] == ["small", "ok"]
     assert lines[-1] == str(out / "summary.csv")
-    assert "small: tracking [" in res.stderr  # the progress line
+    assert "[1/1] small: ok" in res.stderr  # the progress log line (stderr is not a tty)
     frames = out / "small" / "frames.csv"
     t0 = frames.stat().st_mtime_ns
     again = CliRunner().invoke(cli, ["run", str(traverse), "-o", str(out), "--resume", "-q"])

@@ -93,7 +93,8 @@ def test_sweep_on_a_dask_cluster(
     res = CliRunner().invoke(cli, args)
     assert res.exit_code == 0, res.output
     lines = res.output.strip().splitlines()
-    assert sum(line.startswith("trial ") for line in lines) == 5
+    assert sum("] trial " in line for line in lines) == 5  # the progress log, on stderr
+    assert not any(line.startswith("trial ") for line in res.stdout.splitlines())
     assert lines[-1] == str(out / "best_params.yaml")
     assert {p.name for p in out.iterdir()} >= {
         "study.db",
