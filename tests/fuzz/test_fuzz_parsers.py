@@ -11,6 +11,7 @@ reached through a traverse.
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 from collections.abc import Callable, Iterator
@@ -23,6 +24,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rovertrack.calib.formats.cmod import format_cmod
+from rovertrack.calib.formats.m2020_json import format_m2020_json
 from rovertrack.calib.formats.pds3 import format_pds3_label
 from rovertrack.calib.io import read_camera_model
 from rovertrack.datasets import open_traverse, validate_traverse
@@ -35,8 +37,10 @@ from tests.datasets.test_pds3_image import write_img, write_vic
 from tests.fuzz import bounded
 from tests.support.mutations import mutated
 
+# ROVERTRACK_FUZZ_EXAMPLES=500 for a deeper local search (CI: 40, derandomized: the same
+# examples every run).
 FUZZ = settings(
-    max_examples=40,
+    max_examples=int(os.environ.get("ROVERTRACK_FUZZ_EXAMPLES", "40")),
     deadline=None,
     derandomize=True,
     database=None,
@@ -134,7 +138,7 @@ def test_captures_csv(source: Path, work: Path, data: st.DataObject) -> None:
     check_traverse(path)
 
 
-@settings(FUZZ, max_examples=20)
+@settings(FUZZ, max_examples=max(FUZZ.max_examples // 2, 1))
 @given(data=st.data(), raw=st.binary(max_size=400))
 def test_captures_csv_bytes(source: Path, work: Path, data: st.DataObject, raw: bytes) -> None:
     head = _seed(source, "captures.csv").encode()
@@ -147,7 +151,11 @@ def test_captures_csv_bytes(source: Path, work: Path, data: st.DataObject, raw: 
 # ------------------------------------------------------------------------------ camera files
 def _camera_seeds(source: Path) -> list[tuple[str, str]]:
     model = read_camera_model(source / "cameras" / "mast_left.cahvor")
-    return [(".cahvor", format_cmod(model)), (".LBL", format_pds3_label(model))]
+    return [
+        (".cahvor", format_cmod(model)),
+        (".LBL", format_pds3_label(model)),
+        (".json", format_m2020_json(model)),
+    ]
 
 
 @FUZZ
