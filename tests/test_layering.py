@@ -146,10 +146,10 @@ GRAPH = _graph()
 
 
 def test_the_graph_sees_every_kind_of_import() -> None:
-    # module level, function-local (pipeline.traverse_run imports the runner inside a
-    # function), TYPE_CHECKING (tracking.run_state) and "from package import submodule"
-    assert "rovertrack.fileio" in GRAPH["rovertrack.pipeline.traverse_run"]
-    assert "rovertrack.tracking" in GRAPH["rovertrack.pipeline.traverse_run"]
+    # module level, function-local (run_near imports handoff.stereo inside its functions),
+    # TYPE_CHECKING (tracking.run_state) and "from package import submodule"
+    assert "rovertrack.tracking.run_state" in GRAPH["rovertrack.tracking.run"]
+    assert "rovertrack.handoff.stereo" in GRAPH["rovertrack.tracking.run_near"]
     assert "rovertrack.datasets" in GRAPH["rovertrack.tracking.run_state"]
     assert "rovertrack.tracking.ncc" in GRAPH["rovertrack.handoff.match"]
     assert "click" in GRAPH["rovertrack.cli.main"]
