@@ -190,3 +190,30 @@ def test_timeout_must_be_positive() -> None:
 def test_unresolvable_host() -> None:
     with pytest.raises(ConfigError, match=r"cannot resolve host 'no-such-host\.invalid'"):
         connect_scheduler("tcp://no-such-host.invalid:8786", 2.0)
+
+
+FAILED_START = """
+import distributed
+from rovertrack.cluster import _forget_client
+try:
+    distributed.Client("notaurl", timeout=1, set_as_default=False)
+except ValueError as err:
+    if {forget}:
+        _forget_client(err)
+print("done")
+"""
+
+
+@pytest.mark.parametrize("forget", [True, False])
+def test_a_failed_client_start_is_quiet_at_exit(forget: bool) -> None:
+    # dask's Client.__del__ waits on the dead loop of a Client whose start failed and prints a
+    # TimeoutError traceback at exit; connect_scheduler marks such a Client closed.
+    code = FAILED_START.format(forget=forget)
+    res = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=HARD_S
+    )
+    assert res.returncode == 0 and res.stdout.strip() == "done", res.stderr
+    noisy = "Exception ignored" in res.stderr and "TimeoutError" in res.stderr
+    if not forget and not noisy:
+        pytest.skip("this dask version is quiet without the fix: the control shows nothing")
+    assert noisy != forget, res.stderr  # the control (no fix) shows the noise the fix removes
