@@ -183,7 +183,9 @@ def test_the_documented_example_manifest_is_valid() -> None:
     if not doc.is_file():
         pytest.skip("docs/dataset-format.md is not there")
     text = doc.read_text()
-    block = text.split("```yaml\n", 1)[1].split("```", 1)[0]
+    blocks = [b.split("```", 1)[0] for b in text.split("```yaml\n")[1:]]
+    # the whole-manifest example under "An example" (other blocks are fragments)
+    block = next(b for b in blocks if b.startswith("format: rovertrack-traverse"))
     manifest = load_yaml(block, "docs example")
     assert schema_errors(manifest) == []
     from rovertrack.calib.rig import Rig
