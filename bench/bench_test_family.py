@@ -14,10 +14,11 @@ Usage::
     .venv/bin/python bench/bench_test_family.py [--test-offset K] [--n 20] [--size 1024] \\
         [--methods rovertrack,csrt,ncc_magnify] [--jobs 2] [--with-tuning] \\
         [--plot docs/test_family_error_vs_range.png] [--overlay docs/test_family_overlay.jpg] \\
-        [--output docs/benchmarks.md]
+        [--resume] [--from-results RESULTS_JSON] [--output docs/benchmarks.md]
 
 Results go to ``out/bench/test_family/<family>/``: one run folder per method and traverse, and
-``results.json`` (what bench/plot_test_family.py draws).
+``results.json`` (what bench/plot_test_family.py draws; ``--from-results`` renders the tables,
+picture and overlay from it again without running anything).
 """
 
 from __future__ import annotations
@@ -277,9 +278,9 @@ def table(
     headline: bool,
     methods: list[str],
     seconds: float,
+    load: tuple[float, float] = (math.nan, math.nan),
 ) -> str:
     """The markdown of the benchmark: the header, one table per method, one per traverse."""
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
     names = sorted({j["traverse"] for j in family})
     lines = [
         f"Test family **{label}** ({len(names)} traverses: {names[0]} .. {names[-1]}), "
@@ -291,7 +292,8 @@ def table(
             "of the bench's machinery)."
         ),
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores "
-        f"(shared; load average {load:.1f} at the end), one process per job, one thread each; "
+        f"(shared; load average {load[0]:.1f} at the start, {load[1]:.1f} at the end), one "
+        "process per job, one thread each; "
         f"Python {platform.python_version()}. Total {seconds:.0f} s. Every method is run by "
         "`rovertrack run`'s runner on the same predictions; errors against the truth, the "
         "designation image left out. Last mast image: the approach's last (the handoff stop); "
@@ -388,6 +390,8 @@ def _overlay(family: list[dict[str, Any]], dest: Path) -> str:
         for r in pick["rows"]
         if r["camera"].startswith("mast") and r["stage"] in ("approach", "handoff")
     ]
+    if not mast:
+        return f"{dest}: not written ({pick['traverse']} has no mast answer to show)"
     row = max(mast, key=lambda r: r["frame"])
     image = cv2.imread(row["overlay"], cv2.IMREAD_COLOR)
     if image is None:
@@ -400,6 +404,42 @@ def _overlay(family: list[dict[str, Any]], dest: Path) -> str:
         f"{dest}: rovertrack's last mast image of {pick['traverse']} (frame {row['frame']}, the "
         f"median traverse by last-image error, {_fmt(row['err_px'])} px)"
     )
+
+
+def _load() -> float:
+    """The 1-minute load average (NaN where the platform has none)."""
+    return os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
+
+
+def _command(argv: list[str] | None) -> str:
+    given = argv if argv is not None else sys.argv[1:]
+    return " ".join([".venv/bin/python bench/bench_test_family.py", *given])
+
+
+def _publish(doc: dict[str, Any], args: argparse.Namespace, argv: list[str] | None) -> None:
+    """The tables (printed, and into ``--output``), the picture and the overlay of a run."""
+    body = table(
+        doc["family"],
+        doc["tuning"],
+        label=doc["label"],
+        headline=doc["headline"],
+        methods=doc["methods"],
+        seconds=float(doc.get("seconds", math.nan)),
+        load=tuple(doc.get("load", (math.nan, math.nan))),
+    )
+    notes = []
+    if args.plot is not None:
+        from plot_test_family import plot
+
+        plot(doc, args.plot)
+        notes.append(f"picture: {args.plot}")
+    if args.overlay is not None:
+        notes.append(_overlay(doc["family"], args.overlay))
+    command = str(doc.get("command") or _command(argv))
+    _sections.publish(
+        body, args.output, SECTION, title="Test family (never tuned on)", command=command
+    )
+    print("\n".join(n for n in notes if n), file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -419,8 +459,21 @@ def main(argv: list[str] | None = None) -> int:
         help="keep runs already done with the same inputs and parameters (to redo the tables; "
         "not for figures after a code change: the run key does not see the code)",
     )
+    parser.add_argument(
+        "--from-results",
+        type=Path,
+        default=None,
+        help="draw the tables, picture and overlay of a run's results.json again, run nothing",
+    )
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args(argv)
+    if args.from_results is not None:
+        try:
+            doc = json.loads(args.from_results.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            parser.error(f"--from-results {args.from_results}: {err}")
+        _publish(doc, args, argv)
+        return 0
     if args.test_offset not in _traverses.TEST_FAMILIES:
         parser.error(
             f"--test-offset {args.test_offset}: not a drawn family (drawn: "
@@ -432,7 +485,7 @@ def main(argv: list[str] | None = None) -> int:
     tuning = [n for n in args.tuning.split(",") if n] if args.with_tuning else []
     headline = args.n >= 20 and args.size == 1024
     label = f"t{args.test_offset}" + ("" if args.size == 1024 else f"-{args.size}px")
-    t0 = time.perf_counter()
+    t0, load0 = time.perf_counter(), _load()
     ctx = get_context("spawn")  # forked workers inherit the parent's threads and locks
     with ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
         for p in pool.map(_simulate, [*names, *tuning]):
@@ -450,8 +503,6 @@ def main(argv: list[str] | None = None) -> int:
             jobs.append(j)
     family = [j for j in jobs if j["traverse"] in names]
     tuned = [j for j in jobs if j["traverse"] in tuning]
-    seconds = time.perf_counter() - t0
-    results = OUT / label / "results.json"
     from rovertrack.fileio import atomic_write_text
 
     doc = {
@@ -460,26 +511,16 @@ def main(argv: list[str] | None = None) -> int:
         "n": args.n,
         "size": args.size,
         "methods": methods,
+        "seconds": time.perf_counter() - t0,
+        "load": (load0, _load()),
+        "command": _command(argv),
         "family": family,
         "tuning": tuned,
     }
+    results = OUT / label / "results.json"
     atomic_write_text(results, json.dumps(doc) + "\n")
-    body = table(family, tuned, label=label, headline=headline, methods=methods, seconds=seconds)
-    notes = [f"results: {results}"]
-    if args.plot is not None:
-        from plot_test_family import plot
-
-        plot(doc, args.plot)
-        notes.append(f"picture: {args.plot}")
-    if args.overlay is not None:
-        notes.append(_overlay(family, args.overlay))
-    command = ".venv/bin/python bench/bench_test_family.py " + " ".join(
-        argv if argv is not None else sys.argv[1:]
-    )
-    _sections.publish(
-        body, args.output, SECTION, title="Test family (never tuned on)", command=command
-    )
-    print("\n".join(n for n in notes if n), file=sys.stderr)
+    print(f"results: {results}", file=sys.stderr)
+    _publish(doc, args, argv)
     return 0
 
 

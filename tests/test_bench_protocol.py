@@ -180,3 +180,46 @@ def test_plot_writes_a_png(bench: Any, tmp_path: Path) -> None:
     assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="no mast approach images"):
         pt.plot(doc | {"family": []}, tmp_path / "q.png")
+
+
+def test_tables_from_results_json(bench: Any, tmp_path: Path) -> None:
+    tf = bench["bench_test_family"]
+    metrics = {
+        "final_err_px": 0.8,
+        "final_surface_offset_mm": 0.6,
+        "target_err_rover_mm": 3.0,
+        "target_err_m": 0.1,
+    }
+    scene = {"seed": 900000, "designation": "pebble", "sun_elevation_deg": 30.0, "haze": 0.1}
+    rows = [_row(k, "mast_left", "tracked", 0.5, overlay="none.png") for k in range(1, 5)]
+    ok = {"traverse": "t9-00", "method": "rovertrack", "metrics": metrics, "rows": rows}
+    failed = dict(ok, traverse="t9-01", status="failed", error="RuntimeError: boom", rows=[])
+    failed["metrics"] = dict.fromkeys(metrics)
+    family = [dict(j, scene=scene) for j in (ok, failed)]
+    doc = {
+        "label": "t9-512px",
+        "headline": False,
+        "n": 2,
+        "size": 512,
+        "methods": ["rovertrack"],
+        "seconds": 1.0,
+        "load": [1.0, 2.0],
+        "command": ".venv/bin/python bench/bench_test_family.py --n 2",
+        "family": family,
+        "tuning": [dict(ok, traverse="demo", scene=scene)],
+    }
+    results = tmp_path / "results.json"
+    results.write_text(__import__("json").dumps(doc), encoding="utf-8")
+    out = tmp_path / "benchmarks.md"
+    assert tf.main(["--from-results", str(results), "--output", str(out)]) == 0
+    text = out.read_text(encoding="utf-8")
+    assert "<!-- bench:test_family begin -->" in text and "--n 2`" in text
+    assert "**not a headline figure**" in text
+    assert "| figure | test family | tuning (demo + 10) | goal |" in text
+    assert "| runs that raised (counted as no answer) | 1 (t9-01: RuntimeError: boom) | 0 |" in text
+    assert "inf / inf (1 of 2 < 1 px)" in text  # the failed run has no last answer
+    bad = tmp_path / "bad.json"
+    bad.write_text("{", encoding="utf-8")
+    with pytest.raises(SystemExit) as err:
+        tf.main(["--from-results", str(bad)])
+    assert err.value.code == 2
