@@ -160,7 +160,9 @@ def ensure(name: str, *, preset: str = "demo", root: Path = ROOT, noise_draw: in
 
 
 if __name__ == "__main__":  # make the tuning set: python bench/_traverses.py
-    import sys
+    from rovertrack.progress import Progress, progress_mode
 
-    for n in TUNING:
-        print(n, ensure(n), file=sys.stderr, flush=True)
+    with Progress(len(TUNING), "simulate", "traverse", mode=progress_mode()) as bar:
+        bar.start()
+        for n in TUNING:
+            bar.step(f"{n} {ensure(n)}")

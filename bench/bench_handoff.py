@@ -41,6 +41,8 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import _sections  # noqa: E402
 import _traverses  # noqa: E402
 
+from rovertrack.progress import iterate  # noqa: E402
+
 SECTION = "handoff"
 METHODS = ("geometric", "image", "registration", "combined")
 ANGLE_DEG, SHIFT_M = 1.0, 0.02
@@ -174,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     work = [(n, i, d) for i, n in enumerate(names) for d in range(args.draws)]
     with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as pool:
-        rows = [r for job in pool.map(_job, work) for r in job]
+        done = iterate(pool.map(_job, work), "bench_handoff", "job", total=len(work))
+        rows = [r for job in done for r in job]
     for r in rows:
         print(
             f"{r['traverse']:<8} {r['draw']} {r['method']:<12} {r['status']:<6} "

@@ -37,6 +37,8 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import _sections  # noqa: E402
 import _traverses  # noqa: E402
 
+from rovertrack.progress import iterate  # noqa: E402
+
 SECTION = "navigation"
 
 
@@ -191,10 +193,11 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict[str, Any]] = []
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as ex:
-            for part in ex.map(_job, args.traverses):
+            parts = ex.map(_job, args.traverses)
+            for part in iterate(parts, "bench_navigation", "traverse", total=len(args.traverses)):
                 rows += part
     else:
-        for name in args.traverses:
+        for name in iterate(args.traverses, "bench_navigation", "traverse"):
             rows += _job(name)
     body = table(rows, time.perf_counter() - t0)
     _sections.publish(

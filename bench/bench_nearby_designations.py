@@ -52,6 +52,8 @@ import _sections  # noqa: E402
 import _traverses  # noqa: E402
 import numpy as np  # noqa: E402
 
+from rovertrack.progress import iterate  # noqa: E402
+
 SECTION = "nearby_designations"
 TITLE = "Tracking from designations a few pixels away (diagnostic)"
 COMMAND = ".venv/bin/python bench/bench_nearby_designations.py"
@@ -247,11 +249,12 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(err))
     names, _, section = GROUPS[a.group]
     with ProcessPoolExecutor(a.jobs) as pool:  # simulate what is missing, before timing
-        for path in pool.map(_simulate, names):
+        for path in iterate(pool.map(_simulate, names), "simulate", "traverse", total=len(names)):
             print(f"traverse {path}", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(a.jobs, max_tasks_per_child=1) as pool:
-        jobs = list(pool.map(_job, [(n, a.offset, params) for n in names]))
+        work = pool.map(_job, [(n, a.offset, params) for n in names])
+        jobs = list(iterate(work, "bench_nearby_designations", "traverse", total=len(names)))
     body = table(jobs, a.offset, time.perf_counter() - t0, a.changes, a.group)
     title, command = TITLE, COMMAND
     if a.group != "benchmark":

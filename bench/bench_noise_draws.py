@@ -43,6 +43,8 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import _sections  # noqa: E402
 import _traverses  # noqa: E402
 
+from rovertrack.progress import iterate  # noqa: E402
+
 SECTION = "noise_draws"
 
 
@@ -181,11 +183,12 @@ def main(argv: list[str] | None = None) -> int:
     g = GROUPS[args.group]
     work = [(n, d) for d in range(args.draws) for n in g.names]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:  # simulate what is missing
-        for path in pool.map(_simulate, work):
+        for path in iterate(pool.map(_simulate, work), "simulate", "traverse", total=len(work)):
             print(f"traverse {path}", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.jobs, max_tasks_per_child=1) as pool:
-        jobs = list(pool.map(_job, [(n, d, params) for n, d in work]))
+        runs = pool.map(_job, [(n, d, params) for n, d in work])
+        jobs = list(iterate(runs, "bench_noise_draws", "run", total=len(work)))
     for j in jobs:
         s = j["summary"]
         print(

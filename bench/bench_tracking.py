@@ -40,6 +40,8 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import _sections  # noqa: E402
 import _traverses  # noqa: E402
 
+from rovertrack.progress import iterate  # noqa: E402
+
 SECTION = "tracking"
 #: Ablations of our tracker: a name for the table -> parameters changed from the defaults.
 VARIANTS: dict[str, dict[str, Any]] = {
@@ -441,7 +443,7 @@ def main(argv: list[str] | None = None) -> int:
         for n in _traverses.MORE:
             _traverses.ensure(n)
     with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as pool:
-        jobs = list(pool.map(_job, work))
+        jobs = list(iterate(pool.map(_job, work), "bench_tracking", "run", total=len(work)))
     for j in jobs:
         print(
             f"{j['traverse']:<12} {j['method']:<12} {j['summary']['mast']} {j['seconds']:.1f} s",

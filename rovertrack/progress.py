@@ -18,10 +18,13 @@ when a bar is drawn.
 from __future__ import annotations
 
 import sys
+from collections.abc import Iterable, Iterator
 from types import TracebackType
-from typing import Any, Literal, TextIO
+from typing import Any, Literal, TextIO, TypeVar
 
-__all__ = ["BAR_FORMAT", "Mode", "Progress", "progress_mode"]
+__all__ = ["BAR_FORMAT", "Mode", "Progress", "iterate", "progress_mode"]
+
+T = TypeVar("T")
 
 Mode = Literal["bar", "log", "off"]
 
@@ -192,3 +195,31 @@ class Progress:
 
 def _cut(line: str) -> str:
     return line if len(line) <= _NOTE_CHARS else line[: _NOTE_CHARS - 3] + "..."
+
+
+def iterate(
+    items: Iterable[T],
+    desc: str,
+    unit: str,
+    *,
+    total: int | None = None,
+    mode: Mode | None = None,
+) -> Iterator[T]:
+    """``items``, one by one, stepping a :class:`Progress` as each is taken (a loop's bar).
+
+    For loops over finished work (``pool.map`` results, benchmark cases): the bar counts the
+    items the loop has taken. ``total`` defaults to ``len(items)`` where it has one; ``mode``
+    to :func:`progress_mode` (a bar on a terminal, nothing in a log: no item names to write).
+
+    Examples
+    --------
+    >>> list(iterate(range(3), "demo", "item", mode="off"))
+    [0, 1, 2]
+    """
+    if total is None and hasattr(items, "__len__"):
+        total = len(items)  # type: ignore[arg-type]
+    with Progress(total, desc, unit, mode=progress_mode() if mode is None else mode) as p:
+        p.start()
+        for x in items:
+            yield x
+            p.step()
