@@ -129,6 +129,8 @@ def choose_target(scene: Scene, rig: Rig, T_world_from_rover: FloatArray) -> Flo
     origin = T_w_cam[:3, 3]
     if scene.kind == "rock_top":
         aim = _below_silhouette(scene, origin, xy, base_z, top_z, k + 1)
+    if not ground:
+        aim = _visible_near(scene, origin, aim, k + 1)
     d = aim - origin
     rng_m, _, material = scene.renderer.cast(origin[None, :], (d / np.linalg.norm(d))[None, :])
     hit = origin + rng_m[0] * d / np.linalg.norm(d)
@@ -148,6 +150,31 @@ def choose_target(scene: Scene, rig: Rig, T_world_from_rover: FloatArray) -> Flo
 _TOP_MARGIN_M = 0.03
 
 
+def _visible_near(scene: Scene, origin: FloatArray, aim: FloatArray, material: int) -> FloatArray:
+    """``aim`` if its ray from ``origin`` meets the rock, else the visible point of the rock
+    whose ray is nearest to it in angle (a low or oddly shaped rock may show only part of
+    itself over the ground's relief); ``aim`` when no part shows."""
+    d = aim - origin
+    _, _, mat = scene.renderer.cast(origin[None, :], d[None, :])
+    if int(mat[0]) == material:
+        return aim
+    tri = scene.terrain.triangles[scene.terrain.material == material]
+    verts = scene.terrain.vertices[np.unique(tri)]
+    # Vertices pulled 1 mm towards the rock's centre, so that a ray to one meets its surface.
+    centre = verts.mean(axis=0)
+    inner = verts + 1e-3 * (centre - verts) / np.maximum(
+        np.linalg.norm(centre - verts, axis=1, keepdims=True), 1e-12
+    )
+    dirs = inner - origin
+    _, _, mats = scene.renderer.cast(np.tile(origin, (len(dirs), 1)), dirs)
+    seen = np.flatnonzero(mats == material)
+    if seen.size == 0:
+        return aim
+    unit = dirs[seen] / np.linalg.norm(dirs[seen], axis=1, keepdims=True)
+    best = int(seen[np.argmax(unit @ (d / np.linalg.norm(d)))])
+    return np.asarray(inner[best], dtype=np.float64)
+
+
 def _below_silhouette(
     scene: Scene, origin: FloatArray, xy: FloatArray, base_z: float, top_z: float, material: int
 ) -> FloatArray:
@@ -162,8 +189,11 @@ def _below_silhouette(
     if on.size == 0:
         return np.asarray(pts[0], dtype=np.float64)
     margin = min(_TOP_MARGIN_M, 0.15 * height) / max(height, 1e-9)
-    f_aim = max(f[on[-1]] - margin, f[on[0]])
-    return np.array([xy[0], xy[1], base_z - f_aim * height])
+    # The highest ray that meets the rock at least the margin below the silhouette (a low rock
+    # may show only a band of its top: lower rays meet the ground in front of it).
+    below = on[f[on] <= f[on[-1]] - margin]
+    pick = int(below[-1]) if below.size else int(on[0])
+    return np.asarray(pts[pick], dtype=np.float64)
 
 
 def target_truth(

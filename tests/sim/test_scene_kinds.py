@@ -105,3 +105,21 @@ def test_a_hidden_target_is_a_simulation_error_naming_what_is_hit() -> None:
                 ],
                 seed=seed,
             )
+
+
+def test_a_partly_hidden_rock_is_designated_where_it_shows() -> None:
+    """Field seed 100010: a low buried cap whose centre the ground's relief hides from the
+    start; the designation goes to the visible part of the rock nearest the aim."""
+    cfg = load_config("field", seed=100010)
+    assert cfg.scenario.designation_kind == "rock_top"
+    scene = Scene(cfg)
+    rig = default_rig(mast_size=(SIZE, SIZE))
+    d = scene.target_rock_xy - scene.start_xy
+    T = pose_on_ground(scene.ground_z, scene.start_xy, float(np.arctan2(d[1], d[0])))
+    target = choose_target(scene, rig, T)
+    origin = (T @ rig.T_from_camera(POINTED_CAMERA, joints={"pan": 0.0, "tilt": 0.0}))[:3, 3]
+    k = _target_rock(scene)
+    assert scene.renderer.visible(target[None, :], origin, tol_m=0.01)[0]
+    _, _, mat = scene.renderer.cast(origin[None, :], (target - origin)[None, :])
+    assert int(mat[0]) == k + 1
+    assert np.linalg.norm(target[:2] - scene.terrain.rocks.centres[k, :2]) < 0.5
