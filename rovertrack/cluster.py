@@ -136,7 +136,9 @@ async def _check(
         )
         raise ConfigError(msg) from None
     except Exception as err:  # garbage frames: MemoryError, msgpack errors, a closed comm
-        msg = f"{where}: {_NOT_DASK}: its answer is not the dask protocol ({_brief(err)})"
+        sent = await _first_bytes(host.strip("[]"), int(port), deadline)
+        why = f"it sent {sent!r}" if sent else _brief(err)
+        msg = f"{where}: {_NOT_DASK}: its answer is not the dask protocol ({why})"
         raise ConfigError(msg) from None
     kind = identity.get("type") if isinstance(identity, dict) else None
     if kind != "Scheduler":
@@ -173,6 +175,21 @@ async def _reach(
         with contextlib.suppress(OSError):
             await writer.wait_closed()
         return
+
+
+async def _first_bytes(host: str, port: int, deadline: float, n: int = 24) -> bytes:
+    """What a service that is not dask sends first (for the message), b"" if nothing in time."""
+    try:
+        async with asyncio.timeout(max(deadline - time.monotonic(), 0.01)):
+            reader, writer = await asyncio.open_connection(host, port)
+            try:
+                return await reader.read(n)
+            finally:
+                writer.close()
+                with contextlib.suppress(OSError):
+                    await writer.wait_closed()
+    except (TimeoutError, OSError):
+        return b""
 
 
 async def _identity(addr: str) -> Any:

@@ -133,7 +133,7 @@ def test_silent_server(traverse: Path, tmp_path: Path, silent_server: str) -> No
 def test_non_dask_service(traverse: Path, tmp_path: Path, http_server: str) -> None:
     res = run_tune(traverse, tmp_path / "o", http_server)
     assert_one_line(res, http_server, "is not a dask scheduler")
-    assert "EiB" not in res.stderr or "MemoryError" in res.stderr
+    assert "its answer is not the dask protocol (it sent b'HTTP/1.1 200 OK" in res.stderr
 
 
 def test_refused_port(traverse: Path, tmp_path: Path, refused: str) -> None:
