@@ -51,8 +51,13 @@ FAILURE_PX = 5.0
 _ROW_KEYS = ("frame", "camera", "stop", "stage", "status", "reason", "err_px", "visibility")
 
 
-def _simulate(name: str) -> str:
-    return str(_traverses.ensure(name))
+def _simulate(name: str) -> tuple[str, str]:
+    """Simulate ``name`` if needed: ``(path, "")``, or ``("", why)`` when the simulator raised
+    (a family member lost, reported in the tables, not the end of the run)."""
+    try:
+        return str(_traverses.ensure(name)), ""
+    except Exception as err:
+        return "", f"{type(err).__name__}: {err}".splitlines()[0]
 
 
 def _centre(model: Any) -> np.ndarray:
@@ -279,6 +284,7 @@ def table(
     methods: list[str],
     seconds: float,
     load: tuple[float, float] = (math.nan, math.nan),
+    unmade: dict[str, str] | None = None,
 ) -> str:
     """The markdown of the benchmark: the header, one table per method, one per traverse."""
     names = sorted({j["traverse"] for j in family})
@@ -305,6 +311,12 @@ def table(
         "every image; each stage's median is over the images it ran on (a baseline's own update "
         "may be timed under `ncc`).",
     ]
+    if unmade:
+        said = "; ".join(f"{n}: {why}" for n, why in sorted(unmade.items()))
+        lines.append(
+            f"**{len(unmade)} traverses could not be simulated** and are not in the figures "
+            f"({said})."
+        )
     if tuning:
         lines.append(
             f"Beside it, tuning traverses ({', '.join(sorted({j['traverse'] for j in tuning}))}: "
@@ -426,6 +438,7 @@ def _publish(doc: dict[str, Any], args: argparse.Namespace, argv: list[str] | No
         methods=doc["methods"],
         seconds=float(doc.get("seconds", math.nan)),
         load=tuple(doc.get("load", (math.nan, math.nan))),
+        unmade=doc.get("unmade", {}),
     )
     notes = []
     if args.plot is not None:
@@ -488,8 +501,13 @@ def main(argv: list[str] | None = None) -> int:
     t0, load0 = time.perf_counter(), _load()
     ctx = get_context("spawn")  # forked workers inherit the parent's threads and locks
     with ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
-        for p in pool.map(_simulate, [*names, *tuning]):
-            print("traverse", p, file=sys.stderr, flush=True)
+        unmade: dict[str, str] = {}
+        for n, (p, why) in zip(names + tuning, pool.map(_simulate, [*names, *tuning]), strict=True):
+            print("traverse", n, p or f"not simulated: {why}", file=sys.stderr, flush=True)
+            if why:
+                unmade[n] = why
+        names = [n for n in names if n not in unmade]
+        tuning = [n for n in tuning if n not in unmade]
         work = [(n, m, label, args.resume) for n in names for m in methods]
         work += [(n, m, "tuning", args.resume) for n in tuning for m in methods]
         jobs = []
@@ -513,6 +531,7 @@ def main(argv: list[str] | None = None) -> int:
         "methods": methods,
         "seconds": time.perf_counter() - t0,
         "load": (load0, _load()),
+        "unmade": unmade,
         "command": _command(argv),
         "family": family,
         "tuning": tuned,
