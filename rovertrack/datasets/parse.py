@@ -26,6 +26,7 @@ from rovertrack.calib.io import read_camera_model
 from rovertrack.calib.rig import Rig
 from rovertrack.datasets.schema import (
     COLUMNS,
+    DEFAULT_TARGET_ID,
     MANIFEST_NAME,
     Capture,
     DesignationSpec,
@@ -33,6 +34,7 @@ from rovertrack.datasets.schema import (
     RangeSpec,
     RowParser,
     Sink,
+    designation_entries,
     load_yaml,
     path_problem,
     schema_errors,
@@ -68,7 +70,8 @@ class Loaded:
     manifest: dict[str, Any] | None = None
     rig: Rig | None = None
     image_bits: dict[str, int] = field(default_factory=dict)
-    designation: DesignationSpec | None = None
+    designation: DesignationSpec | None = None  # the first of designations
+    designations: list[DesignationSpec] = field(default_factory=list)
     target_world: FloatArray | None = None
     captures: list[Capture] = field(default_factory=list)
     lines: list[int] = field(default_factory=list)
@@ -106,7 +109,7 @@ def _load_rig(loaded: Loaded, rover: Mapping[str, Any], report: Sink) -> None:
 
 def _check_arm(root: Path, arm: Mapping[str, Any], report: Sink) -> Path | None:
     """The resolved path of ``rover.arm.urdf`` if it is a readable URDF with the tool frame."""
-    from rovertrack.placement.arm import check_urdf
+    from rovertrack.calib.formats.urdf import check_urdf
 
     where = f"{MANIFEST_NAME}: rover.arm.urdf"
     path = path_problem(root, arm["urdf"])
@@ -126,7 +129,7 @@ def _check_arm(root: Path, arm: Mapping[str, Any], report: Sink) -> Path | None:
     return path
 
 
-def _range_spec(root: Path, d: Any, report: Sink) -> RangeSpec | None:
+def _range_spec(root: Path, d: Any, report: Sink, key: str = "designation") -> RangeSpec | None:
     """``designation.range`` (already schema-checked) as a :class:`RangeSpec`."""
     if not isinstance(d, Mapping):
         return None
@@ -134,7 +137,7 @@ def _range_spec(root: Path, d: Any, report: Sink) -> RangeSpec | None:
     if rel is not None:
         found = path_problem(root, rel)
         if isinstance(found, str):
-            report(f"{MANIFEST_NAME}: designation.range.path", found)
+            report(f"{MANIFEST_NAME}: {key}.range.path", found)
             return None
     origin = tuple(float(x) for x in d.get("origin_enu_m", (0.0, 0.0, 0.0)))
     return RangeSpec(
@@ -172,24 +175,30 @@ def _load_manifest(loaded: Loaded, report: Sink) -> None:
         broken.add(key.split(".")[0].split("[")[0])
     if "rover" in manifest and "rover" not in broken:
         _load_rig(loaded, manifest["rover"], report)
-    des = manifest.get("designation")
-    if isinstance(des, dict) and "designation" not in broken:
+    entries = [] if "designation" in broken else designation_entries(manifest, report)
+    for key, des in entries:
         pixel = np.array(des["pixel"], dtype=np.float64)
         if not np.all(np.isfinite(pixel)):
-            report(
-                f"{MANIFEST_NAME}: designation.pixel", f"expected finite (u, v), got {des['pixel']}"
-            )
+            report(f"{MANIFEST_NAME}: {key}.pixel", f"expected finite (u, v), got {des['pixel']}")
         elif loaded.rig is not None and des["camera"] not in loaded.rig.cameras:
             cams = sorted(loaded.rig.cameras)
             report(
-                f"{MANIFEST_NAME}: designation.camera",
+                f"{MANIFEST_NAME}: {key}.camera",
                 f"no camera {des['camera']!r}; cameras: {cams}",
             )
         else:
-            spec = _range_spec(loaded.root, des.get("range"), report)
-            loaded.designation = DesignationSpec(
-                int(des["frame"]), des["camera"], _readonly(pixel), spec
+            spec = _range_spec(loaded.root, des.get("range"), report, key)
+            loaded.designations.append(
+                DesignationSpec(
+                    int(des["frame"]),
+                    des["camera"],
+                    _readonly(pixel),
+                    spec,
+                    str(des.get("id", DEFAULT_TARGET_ID)),
+                    key,
+                )
             )
+    loaded.designation = loaded.designations[0] if loaded.designations else None
     target = manifest.get("target")
     if isinstance(target, dict) and "target" not in broken:
         pos = np.array(target["position_world_m"], dtype=np.float64)
@@ -283,12 +292,11 @@ def iter_captures(
             return
         if progress is not None:
             progress(rows.line_num - 1, total, total)
-    des = loaded.designation
-    if des is None or (str(des.frame), des.camera) in bad_rows:
-        return
-    if (des.frame, des.camera) not in seen:
+    for des in loaded.designations:
+        if (str(des.frame), des.camera) in bad_rows or (des.frame, des.camera) in seen:
+            continue
         report(
-            f"{MANIFEST_NAME}: designation",
+            f"{MANIFEST_NAME}: {des.key}",
             f"no capture of camera {des.camera} at frame {des.frame} in {name}",
         )
 

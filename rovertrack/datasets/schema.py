@@ -39,18 +39,22 @@ from rovertrack.errors import DatasetError
 __all__ = [
     "CAPTURES_NAME",
     "COLUMNS",
+    "DEFAULT_TARGET_ID",
     "FORMAT_NAME",
     "FORMAT_VERSION",
+    "FORMAT_VERSIONS",
     "MANIFEST_NAME",
     "QUATERNION_TOL",
     "RANGE_SOURCES",
     "STAGES",
+    "TARGETS_VERSION",
     "VISIBILITIES",
     "Capture",
     "DesignationSpec",
     "RangeSpec",
     "RowParser",
     "Sink",
+    "designation_entries",
     "key_path",
     "load_yaml",
     "manifest_schema",
@@ -60,7 +64,14 @@ __all__ = [
 ]
 
 FORMAT_NAME = "rovertrack-traverse"
+#: The version the writer writes (one designation).
 FORMAT_VERSION = 1
+#: The versions the reader accepts; a list of targets under ``designation`` needs
+#: :data:`TARGETS_VERSION`.
+FORMAT_VERSIONS = (1, 2)
+TARGETS_VERSION = 2
+#: The id of a lone designation mapping without an ``id`` key.
+DEFAULT_TARGET_ID = "target"
 MANIFEST_NAME = "traverse.yaml"
 CAPTURES_NAME = "captures.csv"
 
@@ -204,13 +215,61 @@ class RangeSpec:
 
 @dataclass(frozen=True)
 class DesignationSpec:
-    """The designated target: a pixel ``(u, v)`` in one capture (frame, camera); ``range``
-    says where its range comes from when the camera has no stereo partner."""
+    """A designated target: a pixel ``(u, v)`` in one capture (frame, camera); ``range``
+    says where its range comes from when the camera has no stereo partner; ``id`` names the
+    target (unique in its traverse) and ``key`` is where the manifest holds it
+    (``designation`` or ``designation[i]``), for messages."""
 
     frame: int
     camera: str
     pixel: FloatArray
     range: RangeSpec | None = None
+    id: str = DEFAULT_TARGET_ID
+    key: str = "designation"
+
+
+def designation_entries(manifest: dict[str, Any], report: Sink) -> list[tuple[str, dict[str, Any]]]:
+    """The schema-checked ``designation`` of ``manifest`` as ``(key, mapping)`` per target.
+
+    A mapping is one target (key ``designation``), a list several (keys ``designation[i]``;
+    ``version: 2`` only). Reports to ``report`` and returns no target for a list in a
+    version-1 manifest; reports repeated ids and targets designated twice (one frame, camera
+    and pixel) and drops the repeats.
+    """
+    des = manifest.get("designation")
+    if isinstance(des, dict):
+        return [("designation", des)]
+    if not isinstance(des, list):
+        return []
+    where = f"{MANIFEST_NAME}: designation"
+    if manifest.get("version") != TARGETS_VERSION:
+        report(
+            where,
+            f"a list of targets needs version: {TARGETS_VERSION} (version "
+            f"{manifest.get('version')} holds one designation mapping)",
+        )
+        return []
+    out: list[tuple[str, dict[str, Any]]] = []
+    ids: dict[str, int] = {}
+    spots: dict[tuple[Any, Any, tuple[float, ...]], int] = {}
+    for i, d in enumerate(des):
+        key = f"designation[{i}]"
+        spot = (d["frame"], d["camera"], tuple(float(x) for x in d["pixel"]))
+        if d["id"] in ids:
+            report(
+                f"{MANIFEST_NAME}: {key}.id",
+                f"{d['id']!r} is already designation[{ids[d['id']]}]'s id",
+            )
+        elif spot in spots:
+            report(
+                f"{MANIFEST_NAME}: {key}.pixel",
+                f"{list(spot[2])} at frame {spot[0]} of {spot[1]} is already designated as "
+                f"designation[{spots[spot]}]",
+            )
+        else:
+            ids[d["id"]], spots[spot] = i, i
+            out.append((key, d))
+    return out
 
 
 # ------------------------------------------------------------------------------ YAML

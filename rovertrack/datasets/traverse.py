@@ -52,6 +52,10 @@ class Traverse:
     captures : tuple of Capture
         In file order; ``captures[i].index == i``.
     designation : DesignationSpec or None
+        The first of ``designations`` (the target a one-target run tracks).
+    designations : tuple of DesignationSpec
+        Every designated target, in manifest order, ids unique (one for a ``designation``
+        mapping, several for a list: docs/dataset-format.md).
     target_world : (3,) ndarray of float64 or None
         True target position in the world frame (metres), when known.
     image_bits : dict of str to int
@@ -69,6 +73,7 @@ class Traverse:
         self.rig: Rig = loaded.rig
         self.captures: tuple[Capture, ...] = tuple(loaded.captures)
         self.designation: DesignationSpec | None = loaded.designation
+        self.designations: tuple[DesignationSpec, ...] = tuple(loaded.designations)
         self.target_world: FloatArray | None = loaded.target_world
         self.image_bits: dict[str, int] = dict(loaded.image_bits)
         self._lines = list(loaded.lines)

@@ -33,7 +33,13 @@ from numpy.typing import NDArray
 from rovertrack.calib.base import FloatArray
 from rovertrack.datasets.images import read_depth, read_image
 from rovertrack.datasets.parse import Loaded, iter_captures, load, strip_root
-from rovertrack.datasets.schema import COLUMNS, MANIFEST_NAME, Capture, PathResolver
+from rovertrack.datasets.schema import (
+    COLUMNS,
+    MANIFEST_NAME,
+    Capture,
+    DesignationSpec,
+    PathResolver,
+)
 from rovertrack.datasets.traverse import Traverse
 from rovertrack.errors import DatasetError, RovertrackError
 
@@ -172,10 +178,10 @@ class _Checker:
         self.lines.append(line)
         self.frames.add(cap.frame)
         self.cameras.add(cap.camera)
-        t, des = self.traverse, self.loaded.designation
+        t = self.traverse
         if t is not None:
             t._lines.append(line)  # the reader's messages name the row by capture.index
-            if des is not None and cap.frame == des.frame:
+            if any(cap.frame == d.frame for d in self.loaded.designations):
                 t._by_key[(cap.frame, cap.camera)] = cap  # what the designation checks need
         self.capture(cap)
         self.order(cap, line)
@@ -289,8 +295,12 @@ class _Checker:
             )
 
     def designation(self) -> None:
-        des, t = self.loaded.designation, self.traverse
-        if des is None or t is None or (des.frame, des.camera) not in t._by_key:
+        for des in self.loaded.designations:  # one, or a list of targets
+            self._target_pixel(des)
+
+    def _target_pixel(self, des: DesignationSpec) -> None:
+        t = self.traverse
+        if t is None or (des.frame, des.camera) not in t._by_key:
             return
         try:
             size = t.image_size(t.capture(des.frame, des.camera))
@@ -298,7 +308,7 @@ class _Checker:
             return  # reported with the capture
         if not _inside(des.pixel, size):
             self.add(
-                f"{MANIFEST_NAME}: designation.pixel",
+                f"{MANIFEST_NAME}: {des.key}.pixel",
                 f"{des.pixel.tolist()} is outside the {size[0]}x{size[1]} image of "
                 f"{des.camera} at frame {des.frame}",
                 self.problems,
@@ -307,12 +317,16 @@ class _Checker:
     def designation_source(self) -> list[str]:
         """How the designation can be located in 3D without a stereo partner: one note (a
         range source, or that it needs one: ``--range-m``/``--mesh``/``--dem`` or
-        ``designation.range``); none for stereo or when the designation is not readable."""
-        des, t = self.loaded.designation, self.traverse
-        if des is None or t is None or (des.frame, des.camera) not in t._by_key:
+        ``designation.range``); none for stereo or when the designation is not readable.
+        One per target of a list."""
+        return [note for des in self.loaded.designations for note in self._source(des)]
+
+    def _source(self, des: DesignationSpec) -> list[str]:
+        t = self.traverse
+        if t is None or (des.frame, des.camera) not in t._by_key:
             return []
         cap = t.capture(des.frame, des.camera)
-        head = f"designation (frame {des.frame}, {des.camera}): "
+        head = f"{des.key} (frame {des.frame}, {des.camera}): "
         right = next((r for left, r in t.rig.stereo_pairs.values() if left == des.camera), None)
         partner = right is not None and (des.frame, right) in t._by_key
         if des.range is not None:

@@ -13,6 +13,7 @@ import pytest
 from rovertrack.datasets.schema import (
     COLUMNS,
     RowParser,
+    designation_entries,
     key_path,
     load_yaml,
     manifest_schema,
@@ -46,7 +47,7 @@ def test_schema_is_a_valid_draft_2020_12_schema() -> None:
 def test_schema_errors_lists_every_problem_with_its_key() -> None:
     manifest = {
         "format": "other",
-        "version": 2,
+        "version": 3,  # 1 and 2 are the versions
         "name": "",
         "rover": {"frames": {"rover": {"parent": None}}, "cameras": {"c": {"model": 3}}},
         "designation": {"frame": -1, "camera": "c", "pixel": [1.0]},
@@ -199,3 +200,121 @@ def test_the_documented_example_manifest_is_valid() -> None:
     assert rig.body_cameras == ("hazcam_front_left",)
     T = rig.T_from_camera("hazcam_front_left")
     np.testing.assert_allclose(T, default_rig().T_from_camera("hazcam_front_left"), atol=1e-4)
+
+
+# ------------------------------------------------------------------------------ designations
+_MANIFEST = {"format": "rovertrack-traverse", "name": "n", "captures": "c.csv"}
+_TARGETS = [
+    {"id": "rock_a", "frame": 0, "camera": "mast_left", "pixel": [31.5, 22.0]},
+    {"id": "rock_b", "frame": 0, "camera": "mast_left", "pixel": [10.0, 12.0]},
+    {"id": "rock_c", "frame": 1, "camera": "mast_right", "pixel": [31.5, 22.0]},
+]
+
+
+def _entries(des: object, version: int = 2) -> tuple[list[str], list[tuple[str, str]]]:
+    problems: list[tuple[str, str]] = []
+    manifest = {**_MANIFEST, "version": version, "designation": des}
+    keys = [k for k, _ in designation_entries(manifest, lambda w, m: problems.append((w, m)))]
+    return keys, problems
+
+
+def _schema_keys(des: object, version: int = 2) -> dict[str, str]:
+    found = schema_errors({**_MANIFEST, "version": version, "designation": des})
+    return {k: m for k, m in found if k.startswith("designation")}
+
+
+def test_designation_may_be_one_target_a_list_or_none() -> None:
+    one = {"frame": 0, "camera": "mast_left", "pixel": [1.0, 2.0]}
+    for version in (1, 2):
+        assert _schema_keys(one, version) == {}
+        assert _schema_keys(None, version) == {}
+        assert _entries(one, version) == (["designation"], [])
+    assert _schema_keys({**one, "id": "rock_a"}) == {}  # a lone target may be named
+    assert _schema_keys(_TARGETS) == {}
+    assert _entries(_TARGETS) == (["designation[0]", "designation[1]", "designation[2]"], [])
+    assert _entries(None) == ([], [])
+
+
+def test_a_target_list_is_schema_checked_per_entry() -> None:
+    no_id = {k: v for k, v in _TARGETS[1].items() if k != "id"}
+    bad = [{**_TARGETS[0], "id": "rock a"}, no_id, None, {**_TARGETS[2], "pixel": [1.0]}]
+    errors = _schema_keys(bad)
+    assert "does not match" in errors["designation[0].id"]
+    assert errors["designation[1]"] == "'id' is a required property"
+    assert "not of type 'object'" in errors["designation[2]"]
+    assert "too short" in errors["designation[3].pixel"]
+    assert _schema_keys([]) == {"designation": "[] should be non-empty"}
+    assert "'object', 'array', 'null'" in _schema_keys("rock")["designation"]
+
+
+def test_a_target_list_in_a_version_1_manifest_is_refused() -> None:
+    keys, problems = _entries(_TARGETS, version=1)
+    assert keys == []
+    assert problems == [
+        (
+            "traverse.yaml: designation",
+            "a list of targets needs version: 2 (version 1 holds one designation mapping)",
+        )
+    ]
+
+
+def test_repeated_ids_and_repeated_targets_are_refused_by_key() -> None:
+    same_id = [_TARGETS[0], {**_TARGETS[1], "id": "rock_a"}]
+    keys, problems = _entries(same_id)
+    assert keys == ["designation[0]"]
+    assert problems == [
+        ("traverse.yaml: designation[1].id", "'rock_a' is already designation[0]'s id")
+    ]
+    same_pixel = [_TARGETS[0], _TARGETS[2], {**_TARGETS[0], "id": "rock_d"}]
+    keys, problems = _entries(same_pixel)
+    assert keys == ["designation[0]", "designation[1]"]  # the same pixel in another camera is fine
+    assert problems == [
+        (
+            "traverse.yaml: designation[2].pixel",
+            "[31.5, 22.0] at frame 0 of mast_left is already designated as designation[0]",
+        )
+    ]
+
+
+def _with_targets(tmp_path: Path, targets: object, version: int = 2) -> Path:
+    import yaml
+
+    from tests.datasets import write_small_traverse
+
+    root = write_small_traverse(tmp_path / "t")
+    manifest = yaml.safe_load((root / "traverse.yaml").read_text())
+    manifest["version"], manifest["designation"] = version, targets
+    (root / "traverse.yaml").write_text(yaml.safe_dump(manifest, sort_keys=False))
+    return root
+
+
+def test_a_traverse_reads_its_target_list(tmp_path: Path) -> None:
+    from rovertrack.datasets import open_traverse
+
+    t = open_traverse(_with_targets(tmp_path, _TARGETS))
+    assert [d.id for d in t.designations] == ["rock_a", "rock_b", "rock_c"]
+    assert [d.key for d in t.designations] == ["designation[0]", "designation[1]", "designation[2]"]
+    assert t.designation is t.designations[0]
+    assert t.designations[2].camera == "mast_right" and t.designations[2].frame == 1
+    np.testing.assert_array_equal(t.designations[1].pixel, [10.0, 12.0])
+    single = open_traverse(_with_targets(tmp_path / "one", _TARGETS[0] | {"id": "x"}, 1))
+    assert [d.id for d in single.designations] == ["x"]
+    assert single.designations == (single.designation,)
+
+
+def test_a_traverse_names_the_bad_target(tmp_path: Path) -> None:
+    from rovertrack.datasets import open_traverse, validate_traverse
+
+    with pytest.raises(DatasetError, match=r"traverse.yaml: designation: a list of targets needs"):
+        open_traverse(_with_targets(tmp_path / "v1", _TARGETS, version=1))
+    missing = [_TARGETS[0], {**_TARGETS[1], "frame": 7}]
+    with pytest.raises(DatasetError, match=r"designation\[1\]: no capture of camera mast_left at"):
+        open_traverse(_with_targets(tmp_path / "f", missing))
+    cam = [_TARGETS[0], {**_TARGETS[1], "camera": "nocam"}]
+    with pytest.raises(DatasetError, match=r"designation\[1\].camera: no camera 'nocam'"):
+        open_traverse(_with_targets(tmp_path / "c", cam))
+    outside = [_TARGETS[0], _TARGETS[1], {**_TARGETS[2], "pixel": [200.0, 10.0]}]
+    report = validate_traverse(_with_targets(tmp_path / "o", outside))
+    where = [p.where for p in report.problems]
+    assert where == ["traverse.yaml: designation[2].pixel"], report.problems
+    assert "outside the 64x48 image of mast_right at frame 1" in report.problems[0].message

@@ -191,7 +191,12 @@ def test_hand_written_traverse(tmp_path: Path, source: Path) -> None:
 @pytest.mark.parametrize(
     ("file", "old", "new", "match"),
     [
-        ("traverse.yaml", "version: 1", "version: 2", r"traverse.yaml: version: 1 was expected"),
+        (
+            "traverse.yaml",
+            "version: 1",
+            "version: 3",
+            r"traverse.yaml: version: 3 is not one of \[1, 2\]",
+        ),
         ("traverse.yaml", "bits: 12", "bits: 40", r"rover.cameras.mast_left.bits: 40 is greater"),
         (
             "traverse.yaml",
