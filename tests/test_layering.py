@@ -36,9 +36,6 @@ EXCEPTIONS = {
     # the registration: registration is used by the handoff, not after it.
     ("rovertrack.handoff.core", "rovertrack.registration"),
     ("rovertrack.handoff.core", "rovertrack.registration.register"),
-    # datasets.parse checks a manifest's arm URDF with placement.arm (stdlib XML, errors and
-    # fileio only): the check belongs below datasets.
-    ("rovertrack.datasets.parse", "rovertrack.placement.arm"),
 }
 
 
