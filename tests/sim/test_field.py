@@ -39,12 +39,19 @@ SEED = 2
 
 @pytest.fixture(scope="module")
 def field(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The field preset simulated from the command line (as a user would)."""
     out = tmp_path_factory.mktemp("field") / "f"
-    simulate(load_config("field", seed=SEED, overrides=FAST), out)
+    sets = [arg for item in FAST for arg in ("--set", item)]
+    res = CliRunner().invoke(
+        cli, ["simulate", str(out), "--preset", "field", "--seed", str(SEED), "-q", *sets]
+    )
+    assert res.exit_code == 0, res.output
     return out
 
 
 def test_the_field_preset_simulates_validates_and_records_its_draws(field: Path) -> None:
+    res = CliRunner().invoke(cli, ["validate", str(field)])
+    assert res.exit_code == 0, res.output
     report = validate_traverse(field)
     assert report.ok, report.format()
     prov = yaml.safe_load((field / "traverse.yaml").read_text())["provenance"]
@@ -211,3 +218,15 @@ def test_rig_errors_move_the_cameras_as_specified() -> None:
     for cam in nominal.cameras:
         frame = "tilt" if cam.startswith("mast") else "rover"
         np.testing.assert_allclose(T(zero, cam, frame), T(nominal, cam, frame), atol=1e-15)
+
+
+def test_a_field_traverse_is_recognised_and_lists_every_scene_key(field: Path) -> None:
+    from rovertrack.sim.scenario import made_with
+
+    cfg = load_config("field", seed=SEED, overrides=FAST)
+    assert made_with(field, cfg)
+    assert not made_with(field, load_config("field", seed=SEED + 1, overrides=FAST))
+    params = yaml.safe_load((field / "traverse.yaml").read_text())["provenance"]["parameters"]
+    for key in ("albedo_source", "albedo_texel_m", "albedo_seed", "mipmap", "haze"):
+        assert key in params["render"]
+    assert "pebble_diameter_m" in params["scenario"] and "tilt_bias_rad" in params["rover"]
