@@ -7,7 +7,9 @@
 * :mod:`.rover`: the default MER / Rocky 8 like rig.
 * :mod:`.path`, :mod:`.motion`, :mod:`.scenario`: the route around rocks, the drifting pose
   estimate, and the single-command approach written as a traverse (``rovertrack simulate``).
-* :mod:`.config`: presets, YAML files and ``--set key=value`` overrides.
+* :mod:`.albedo`: ground and rock albedo from photographs (scikit-image's or a folder's).
+* :mod:`.config`, :mod:`.field`: presets, YAML files and ``--set key=value`` overrides; the
+  ``field`` preset's per-seed scene families (``docs/simulator.md``).
 
 Nothing here imports open3d at import time.
 """
