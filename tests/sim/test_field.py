@@ -230,3 +230,17 @@ def test_a_field_traverse_is_recognised_and_lists_every_scene_key(field: Path) -
     for key in ("albedo_source", "albedo_texel_m", "albedo_seed", "mipmap", "haze"):
         assert key in params["render"]
     assert "pebble_diameter_m" in params["scenario"] and "tilt_bias_rad" in params["rover"]
+
+
+def test_an_albedo_folder_that_is_not_there_is_exit_2_and_writes_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "t"
+    sets = [arg for item in FAST for arg in ("--set", item)]
+    bad = tmp_path / "no_such_folder"
+    res = CliRunner().invoke(
+        cli,
+        ["simulate", str(out), "--preset", "field", *sets, "--set", f"render.albedo_source={bad}"],
+    )
+    assert res.exit_code == 2
+    assert "render.albedo_source" in res.output and str(bad) in res.output
+    assert len(res.output.strip().splitlines()) == 1
+    assert not out.exists()
