@@ -167,6 +167,11 @@ def test_warp_templates_match_cv2(torch_backends: dict[str, Any], dtype: str) ->
     assert got_t.shape == (6, 25, 25) and got_t.dtype == np.float32
     assert np.abs(got_t - ref_t).max() < 1e-5
     assert np.array_equal(got_m, ref_m) and not ref_m.all()  # some samples leave a source
+    same = [src[:38, :44] for src in sources]  # one shape: the stacked path
+    same_valid = [v[:38, :44] for v in valid]
+    ref_t, ref_m = NumpyBackend().warp_templates(same, same_valid, maps, 25)
+    got_t, got_m = torch_backends[dtype].warp_templates(same, same_valid, maps, 25)
+    assert np.abs(got_t - ref_t).max() < 1e-5 and np.array_equal(got_m, ref_m)
     with pytest.raises(ShapeError, match=r"maps: expected \(6, 2, 3\)"):
         torch_backends[dtype].warp_templates(sources, valid, maps[:5], 25)
     with pytest.raises(ShapeError, match=r"valid\[1\]: expected shape"):

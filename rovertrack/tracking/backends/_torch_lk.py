@@ -35,7 +35,7 @@ _STATUS = {OUTSIDE: "outside_image", SINGULAR: "singular", DIVERGED: "diverged"}
 @dataclass(frozen=True, eq=False)
 class _LevelBatch:
     half: int
-    grid: torch.Tensor  # (K, 2, N) offsets at the level
+    grid: torch.Tensor  # (K, N, 2) offsets (u, v) at the level
     values: torch.Tensor  # (K, N)
     valid: torch.Tensor  # (K, N) bool
     n_valid: torch.Tensor  # (K,) long
@@ -81,7 +81,7 @@ def stack_templates(
         levels.append(
             _LevelBatch(
                 half=lvs[0].half,
-                grid=t([lv.grid for lv in lvs]),
+                grid=t([lv.grid.T for lv in lvs]),
                 values=t([lv.values for lv in lvs]),
                 valid=t([lv.valid for lv in lvs], torch.bool),
                 n_valid=torch.as_tensor([lv.n_valid for lv in lvs], device=device),
@@ -96,30 +96,38 @@ def stack_templates(
 
 
 def _sample(
-    img: torch.Tensor, support: torch.Tensor | None, pos: torch.Tensor
+    img: torch.Tensor,
+    support: torch.Tensor | None,
+    A: torch.Tensor,
+    t: torch.Tensor,
+    grid: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Bicubic samples of ``img`` (1, 1, H, W) at ``pos`` (k, 2, N), and whether each sample's
-    4x4 support is inside the image and valid (``support[v, u]``: that of [u, u+1) x [v, v+1))."""
+    """Bicubic samples of ``img`` (1, 1, H, W) at ``A x + t`` for the offsets ``grid``
+    (k, N, 2) of each row (A (k, 2, 2), t (k, 2), level pixels), and whether each sample's
+    4x4 support is inside the image and valid (``support[v, u]``: that of
+    [u, u+1) x [v, v+1)). The warp is scaled to grid_sample's [-1, 1] coordinates first, so
+    the (k, N, 2) positions are made in one pass."""
     import torch
     import torch.nn.functional as tnf
 
     H, W = img.shape[-2:]
-    x, y = pos[:, 0], pos[:, 1]
-    g = torch.stack([x * (2.0 / max(W - 1, 1)) - 1.0, y * (2.0 / max(H - 1, 1)) - 1.0], dim=-1)
+    scale = torch.tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)], dtype=A.dtype, device=A.device)
+    An = A * scale[None, :, None]
+    tn = t * scale - 1.0
+    g = grid[..., 0:1] * An[:, None, :, 0] + grid[..., 1:2] * An[:, None, :, 1] + tn[:, None, :]
     warped = tnf.grid_sample(
         img, g[None], mode="bicubic", padding_mode="border", align_corners=True
     )
-    ok = (x >= 1) & (x < W - 2) & (y >= 1) & (y < H - 2)
+    lo = torch.tensor([1.0, 1.0], dtype=A.dtype, device=A.device) * scale - 1.0
+    hi = torch.tensor([W - 2.0, H - 2.0], dtype=A.dtype, device=A.device) * scale - 1.0
+    ok = ((g >= lo) & (g < hi)).all(dim=-1)
     if support is not None:
+        x = (g[..., 0] + 1.0) / scale[0]
+        y = (g[..., 1] + 1.0) / scale[1]
         u0 = torch.floor(x).clamp(0, W - 1).long()
         v0 = torch.floor(y).clamp(0, H - 1).long()
         ok &= support[v0, u0]
     return warped[0, 0], ok
-
-
-def _apply(A: torch.Tensor, t: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
-    """``A x + t`` for the offsets ``grid`` (k, 2, N) of each row: (k, 2, N)."""
-    return A[:, :, 0:1] * grid[:, None, 0] + A[:, :, 1:2] * grid[:, None, 1] + t[:, :, None]
 
 
 def _compose_inverse(
@@ -183,7 +191,6 @@ def _level(
     rows = torch.arange(k, device=dev)
     grid, values, valid = lv.grid[sel], lv.values[sel], lv.valid[sel]
     sd, hess, h_inv, n_valid = lv.sd[j][sel], lv.hessian[j][sel], lv.h_inv[j][sel], lv.n_valid[sel]
-    sd_t = sd.transpose(1, 2)
     A0, t0 = start[:, :4].reshape(-1, 2, 2), start[:, 4:]
     A, t = A0.clone(), t0.clone()
     code = torch.zeros(k, dtype=torch.long, device=dev)
@@ -205,24 +212,23 @@ def _level(
             flush()
             keep = torch.nonzero(active).squeeze(1)
             rows, grid, values, valid = rows[keep], grid[keep], values[keep], valid[keep]
-            sd, sd_t, hess, h_inv = sd[keep], sd_t[keep], hess[keep], h_inv[keep]
+            sd, hess, h_inv = sd[keep], hess[keep], h_inv[keep]
             n_valid, A0, t0, A, t = n_valid[keep], A0[keep], t0[keep], A[keep], t[keep]
             code, its, move, active = code[keep], its[keep], move[keep], active[keep]
         its += active
-        warped, ok = _sample(img, support, _apply(A, t, grid))
+        warped, ok = _sample(img, support, A, t, grid)
         ok &= valid
         cnt = ok.sum(dim=1)
         outside = cnt < lv.min_valid
         e = torch.where(ok, warped - values, 0.0)
-        # Elementwise products: batched matmuls of these small shapes are far slower on the CPU.
-        b = (sd * e[:, :, None]).sum(dim=1)
+        b = torch.bmm(e[:, None, :], sd)[:, 0]
         x = (h_inv * b[:, None, :]).sum(dim=2)
         singular = torch.zeros_like(outside)
         part = torch.nonzero((cnt != n_valid) & ~outside & active).squeeze(1)
         if part.numel():
             drop = (valid[part] & ~ok[part]).to(dt)
             sdp = sd[part]
-            Hm = hess[part] - torch.bmm(sd_t[part] * drop[:, None, :], sdp)
+            Hm = hess[part] - torch.bmm(sdp.transpose(1, 2) * drop[:, None, :], sdp)
             ev = torch.linalg.eigvalsh(Hm)
             good = (ev[:, -1] > 0) & (ev[:, 0] / ev[:, -1] >= _MIN_RCOND)
             eye = torch.eye(Hm.shape[-1], dtype=dt, device=dev).expand_as(Hm)
@@ -267,7 +273,7 @@ def _evaluate(
     import torch
 
     A = w[:, :4].reshape(-1, 2, 2)
-    warped, ok = _sample(img, support, _apply(A, w[:, 4:], lv.grid[sel]))
+    warped, ok = _sample(img, support, A, w[:, 4:], lv.grid[sel])
     ok &= lv.valid[sel]
     values = lv.values[sel]
     okf = ok.to(w.dtype)

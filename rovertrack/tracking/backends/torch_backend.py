@@ -218,20 +218,25 @@ class TorchBackend:
         n = int(size)
         Hm = max(p[0].shape[0] for p in pairs)
         Wm = max(p[0].shape[1] for p in pairs)
-        src, val = [], []
-        for img, v in pairs:
-            pad = (0, Wm - img.shape[1], 0, Hm - img.shape[0])
-            t = torch.as_tensor(img, device=self.device).to(self.dtype)[None, None]
-            src.append(tnf.pad(t, pad, mode="replicate") if any(pad) else t)
-            tv = torch.as_tensor(v, device=self.device).to(self.dtype)[None, None]
-            val.append(tnf.pad(tv, pad, value=0.0) if any(pad) else tv)
+        if all(p[0].shape == (Hm, Wm) for p in pairs):  # one shape: one stack, one copy
+            s = torch.as_tensor(np.stack([p[0] for p in pairs]), device=self.device)
+            sv = torch.as_tensor(np.stack([p[1] for p in pairs]), device=self.device)
+            s, sv = s.to(self.dtype)[:, None], sv.to(self.dtype)[:, None]
+        else:
+            src, val = [], []
+            for img, v in pairs:
+                pad = (0, Wm - img.shape[1], 0, Hm - img.shape[0])
+                t = torch.as_tensor(img, device=self.device).to(self.dtype)[None, None]
+                src.append(tnf.pad(t, pad, mode="replicate") if any(pad) else t)
+                tv = torch.as_tensor(v, device=self.device).to(self.dtype)[None, None]
+                val.append(tnf.pad(tv, pad, value=0.0) if any(pad) else tv)
+            s, sv = torch.cat(src), torch.cat(val)
         # kornia's M maps source pixels to template pixels: the inverse of ``maps``.
         full = np.zeros((len(pairs), 3, 3))
         full[:, :2], full[:, 2, 2] = M, 1.0
         fwd = torch.as_tensor(np.linalg.inv(full)[:, :2], device=self.device).to(self.dtype)
-        s = torch.cat(src)
         out = kgt.warp_affine(s, fwd, (n, n), mode="bilinear", padding_mode="border")
-        ok = kgt.warp_affine(torch.cat(val), fwd, (n, n), mode="bilinear", padding_mode="zeros")
+        ok = kgt.warp_affine(sv, fwd, (n, n), mode="bilinear", padding_mode="zeros")
         tpl = np.asarray(out[:, 0].float().cpu().numpy(), dtype=np.float32)
         return tpl, np.asarray((ok[:, 0] >= 1.0 - 1e-4).cpu().numpy(), dtype=np.bool_)
 
