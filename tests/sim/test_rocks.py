@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 from scipy.integrate import quad
 
+from rovertrack.errors import ShapeError
 from rovertrack.sim._checks import ConfigError
 from rovertrack.sim.rocks import (
+    ROCK_SHAPES,
+    Rocks,
     build_rocks,
     cumulative_area_fraction,
     cumulative_number,
@@ -82,3 +87,58 @@ def test_icosphere_is_a_closed_outward_unit_sphere() -> None:
         edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
         _, counts = np.unique(edges, axis=0, return_counts=True)
         assert np.all(counts == 2)  # closed, no cracks
+
+
+# -------------------------------------------------------------------------------------- shapes
+def _rocks(
+    weights: list[float] | tuple[float, ...] | None, n: int = 60, seed: int = 0
+) -> tuple[Any, ...]:
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(-5, 5, (n, 2))
+    d = rng.uniform(0.1, 0.6, n)
+    return build_rocks(xy, np.zeros(n), d, np.random.default_rng(1), shape_weights=weights)
+
+
+def test_round_only_draws_exactly_what_round_rocks_always_drew() -> None:
+    a, b = _rocks(None), _rocks((1.0, 0.0, 0.0, 0.0))
+    np.testing.assert_array_equal(a[1], b[1])
+    np.testing.assert_array_equal(a[2], b[2])
+    np.testing.assert_array_equal(a[0].heights_m, b[0].heights_m)
+    assert a[0].shape is not None and not a[0].shape.any()
+
+
+def test_rock_shapes_have_their_proportions() -> None:
+    """Slabs are low and long, blocks tall, buried rocks a low cap; each mesh stays closed."""
+    for k, shape in enumerate(ROCK_SHAPES):
+        weights = [1.0 if j == k else 0.0 for j in range(len(ROCK_SHAPES))]
+        rocks, v, t, owner = _rocks(weights)
+        assert rocks.shape is not None and set(rocks.shape.tolist()) == {k}
+        ratio = rocks.heights_m / rocks.diameters_m
+        lo, hi = {"round": (0.4, 0.6), "slab": (0.15, 0.3), "block": (0.5, 0.8)}.get(
+            shape, (0.15, 0.3)
+        )
+        assert np.all(ratio > lo - 0.02) and np.all(ratio < hi + 0.02), (shape, ratio)
+        edges = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+        _, counts = np.unique(edges, axis=0, return_counts=True)
+        assert np.all(counts == 2), shape  # closed meshes
+    # A slab's top is flat: its highest vertices lie within 1 mm of its top.
+    rocks, v, t, owner = _rocks([0.0, 1.0, 0.0, 0.0], n=5)
+    verts = v[np.unique(t[owner == 4])]
+    top = verts[:, 2].min()
+    assert (verts[:, 2] < top + 1e-3).sum() >= 6
+    # A mix draws every shape.
+    rocks, *_ = _rocks([1.0, 1.0, 1.0, 1.0], n=200)
+    assert rocks.shape is not None and set(rocks.shape.tolist()) == {0, 1, 2, 3}
+
+
+def test_bad_rock_shape_weights_and_indices() -> None:
+    with pytest.raises(ShapeError, match="rock_shapes"):
+        _rocks([1.0, 0.0])
+    with pytest.raises(ShapeError, match="rock_shapes"):
+        _rocks([0.0, 0.0, 0.0, 0.0])
+    rocks = _rocks(None, n=2)[0]
+    with pytest.raises(ShapeError, match=r"Rocks\.shape"):
+        Rocks(
+            rocks.centres, rocks.radii_m, rocks.heights_m, rocks.tops, rocks.yaw_rad, rocks.albedo,
+            shape=np.array([0, 7]),
+        )  # fmt: skip
