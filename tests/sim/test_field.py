@@ -98,6 +98,8 @@ def test_different_seeds_draw_different_worlds() -> None:
     )
     assert c.render.haze == 0.0 and c.scenario.designation_kind == "ground"
     assert c.render.sun_elevation_rad == a.render.sun_elevation_rad
+    with pytest.raises(ConfigError, match="seed"):
+        field_values(-1)
 
 
 def test_the_field_preset_and_its_keys_on_the_command_line() -> None:
