@@ -29,13 +29,14 @@ if TYPE_CHECKING:
 __all__ = ["TemplateBatch", "stack_templates", "track_batch"]
 
 OK, OUTSIDE, SINGULAR, DIVERGED, DEGENERATE = 0, 1, 2, 3, 4
+
 _STATUS = {OUTSIDE: "outside_image", SINGULAR: "singular", DIVERGED: "diverged"}
 
 
 @dataclass(frozen=True, eq=False)
 class _LevelBatch:
     half: int
-    grid: torch.Tensor  # (K, N, 2) offsets (u, v) at the level
+    grid: torch.Tensor  # (K, N, 3) homogeneous offsets (u, v, 1) at the level
     values: torch.Tensor  # (K, N)
     valid: torch.Tensor  # (K, N) bool
     n_valid: torch.Tensor  # (K,) long
@@ -81,7 +82,12 @@ def stack_templates(
         levels.append(
             _LevelBatch(
                 half=lvs[0].half,
-                grid=t([lv.grid.T for lv in lvs]),
+                grid=t(
+                    [
+                        np.vstack([lv.grid, np.ones((1, lv.grid.shape[1]), np.float32)]).T
+                        for lv in lvs
+                    ]
+                ),
                 values=t([lv.values for lv in lvs]),
                 valid=t([lv.valid for lv in lvs], torch.bool),
                 n_valid=torch.as_tensor([lv.n_valid for lv in lvs], device=device),
@@ -95,90 +101,96 @@ def stack_templates(
     return TemplateBatch(tuple(templates), usable, tuple(levels), device, dtype)
 
 
-def _sample(
-    img: torch.Tensor,
-    support: torch.Tensor | None,
-    A: torch.Tensor,
-    t: torch.Tensor,
-    grid: torch.Tensor,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Bicubic samples of ``img`` (1, 1, H, W) at ``A x + t`` for the offsets ``grid``
-    (k, N, 2) of each row (A (k, 2, 2), t (k, 2), level pixels), and whether each sample's
+@dataclass(frozen=True, eq=False)
+class _Frame:
+    """One level's image and the constants of sampling it (made once per level)."""
+
+    img: torch.Tensor  # (1, 1, H, W)
+    support: torch.Tensor | None  # (H, W) bool, or None when every pixel is valid
+    scale: torch.Tensor  # (2, 3): [A | t] in pixels -> in grid_sample's [-1, 1] coordinates
+    shift: torch.Tensor  # (2, 1)
+    lo: torch.Tensor  # (2,) the bounds of a sample whose 4x4 support is inside, [-1, 1] units
+    hi: torch.Tensor
+    inv: torch.Tensor  # (2,) [-1, 1] units -> pixels
+
+
+def _frame(img: torch.Tensor, support: torch.Tensor | None, dtype: torch.dtype) -> _Frame:
+    import torch
+
+    H, W = img.shape[-2:]
+    dev = img.device
+    s = torch.tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)], dtype=dtype, device=dev)
+    return _Frame(
+        img=img,
+        support=support,
+        scale=s[:, None].expand(2, 3).clone(),
+        shift=torch.tensor([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0]], dtype=dtype, device=dev),
+        lo=s - 1.0,
+        hi=torch.tensor([W - 2.0, H - 2.0], dtype=dtype, device=dev) * s - 1.0,
+        inv=1.0 / s,
+    )
+
+
+def _sample(fr: _Frame, W: torch.Tensor, grid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Bicubic samples of the level at ``W [x, 1]`` for the homogeneous offsets ``grid``
+    (k, N, 3) of each row (``W`` = [A | t] (k, 2, 3), level pixels), and whether each sample's
     4x4 support is inside the image and valid (``support[v, u]``: that of
     [u, u+1) x [v, v+1)). The warp is scaled to grid_sample's [-1, 1] coordinates first, so
-    the (k, N, 2) positions are made in one pass."""
+    the (k, N, 2) positions are one batched product."""
     import torch
     import torch.nn.functional as tnf
 
-    H, W = img.shape[-2:]
-    scale = torch.tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)], dtype=A.dtype, device=A.device)
-    An = A * scale[None, :, None]
-    tn = t * scale - 1.0
-    g = grid[..., 0:1] * An[:, None, :, 0] + grid[..., 1:2] * An[:, None, :, 1] + tn[:, None, :]
-    warped = tnf.grid_sample(
-        img, g[None], mode="bicubic", padding_mode="border", align_corners=True
-    )
-    lo = torch.tensor([1.0, 1.0], dtype=A.dtype, device=A.device) * scale - 1.0
-    hi = torch.tensor([W - 2.0, H - 2.0], dtype=A.dtype, device=A.device) * scale - 1.0
-    ok = ((g >= lo) & (g < hi)).all(dim=-1)
-    if support is not None:
-        x = (g[..., 0] + 1.0) / scale[0]
-        y = (g[..., 1] + 1.0) / scale[1]
-        u0 = torch.floor(x).clamp(0, W - 1).long()
-        v0 = torch.floor(y).clamp(0, H - 1).long()
-        ok &= support[v0, u0]
+    g = torch.matmul(grid, (W * fr.scale + fr.shift).transpose(1, 2))
+    warped = tnf.grid_sample(fr.img, g[None], mode="bicubic", padding_mode="border",
+                             align_corners=True)  # fmt: skip
+    ok = ((g >= fr.lo) & (g < fr.hi)).all(dim=-1)
+    if fr.support is not None:
+        H, Wd = fr.support.shape
+        px = torch.floor((g + 1.0) * fr.inv).long()
+        u0, v0 = px[..., 0].clamp(0, Wd - 1), px[..., 1].clamp(0, H - 1)
+        ok &= fr.support[v0, u0]
     return warped[0, 0], ok
 
 
-def _compose_inverse(
-    A: torch.Tensor, t: torch.Tensor, dp: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """``W o dW^-1`` for warps (A (k, 2, 2), t (k, 2)) and steps dp (k, 6)
-    (:func:`rovertrack.tracking._lk_jit.compose_inverse`; NaN where ``I + D`` is not invertible
-    with a positive determinant)."""
+def _compose_inverse(W: torch.Tensor, dp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``W o dW^-1`` for warps ``W`` = [A | t] (k, 2, 3) and steps dp (k, 6)
+    (:func:`rovertrack.tracking._lk_jit.compose_inverse`), and whether ``I + D`` was invertible
+    with a positive determinant (the rows where it was not are NaN). Closed form: the batched
+    LAPACK inverse costs ~0.7 ms a call on the CPU."""
     import torch
 
     p0, p1, p2, p3 = dp[:, 0], dp[:, 1], dp[:, 2], dp[:, 3]
     det = (1.0 + p0) * (1.0 + p3) - p1 * p2
-    inv = torch.stack([1.0 + p3, -p1, -p2, 1.0 + p0], dim=1).reshape(-1, 2, 2)
-    inv = torch.where((det > 0)[:, None, None], inv / det[:, None, None], torch.nan)
-    A_new = A @ inv
-    t_new = t - (A_new @ dp[:, 4:, None])[..., 0]
-    return A_new, t_new
+    good = det > 0
+    inv = torch.stack([1.0 + p3, -p1, -p2, 1.0 + p0], dim=1).reshape(-1, 2, 2) / det[:, None, None]
+    A = torch.matmul(W[:, :, :2], inv)
+    t = W[:, :, 2:] - torch.matmul(A, dp[:, 4:, None])
+    new = torch.cat([A, t], dim=2)
+    return torch.where(good[:, None, None], new, torch.nan), good
 
 
-def _corners(half: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
-    """The template's corners (+-half, +-half) as a (2, 4) tensor."""
+def _corner_moves(corners: torch.Tensor, W0: torch.Tensor, W1: torch.Tensor) -> torch.Tensor:
+    """Largest displacement of a template corner between warps ``W0`` and ``W1`` (each
+    (k, 2, 3) or (m, k, 2, 3)), per row (:func:`rovertrack.tracking._lk_jit.corner_move`)."""
     import torch
 
-    h = float(half)
-    return torch.tensor([[-h, h, h, -h], [-h, -h, h, h]], dtype=dtype, device=device)
-
-
-def _corner_move(
-    corners: torch.Tensor, A0: torch.Tensor, t0: torch.Tensor, A1: torch.Tensor, t1: torch.Tensor
-) -> torch.Tensor:
-    """Largest displacement of a template corner between two warps, per row
-    (:func:`rovertrack.tracking._lk_jit.corner_move`)."""
-    import torch
-
-    d = (A1 - A0) @ corners + (t1 - t0)[:, :, None]
-    return torch.sqrt((d * d).sum(dim=1).max(dim=1).values)
+    d = torch.matmul(W1 - W0, corners)
+    return torch.sqrt((d * d).sum(dim=-2).amax(dim=-1))
 
 
 def _level(
     lv: _LevelBatch,
     sel: torch.Tensor,
-    img: torch.Tensor,
-    support: torch.Tensor | None,
+    fr: _Frame,
     start: torch.Tensor,
     affine: bool,
     max_iterations: int,
     eps: float,
     early: float,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The iterations of one level for the targets ``sel`` from ``start`` (k, 6):
-    (codes, warps (k, 6), iterations, moves), as :func:`rovertrack.tracking._lk_jit.level_loop`.
+    """The iterations of one level for the targets ``sel`` from ``start`` [A | t] (k, 2, 3):
+    (codes, warps (k, 2, 3), iterations, moves), as
+    :func:`rovertrack.tracking._lk_jit.level_loop`.
 
     Every target of the working set steps at once; finished ones are frozen (their rows kept
     but not updated) and dropped from the set when they are a quarter of it."""
@@ -186,13 +198,15 @@ def _level(
 
     j = 0 if affine else 1
     k, dev, dt = start.shape[0], start.device, start.dtype
-    corners = _corners(lv.half, dt, dev)
+    h = float(lv.half)
+    corners = torch.tensor([[-h, h, h, -h], [-h, -h, h, h], [1.0, 1.0, 1.0, 1.0]], dtype=dt,
+                           device=dev)  # fmt: skip
     # The working set's arrays, and where each row's answer goes (rows of the outputs).
     rows = torch.arange(k, device=dev)
     grid, values, valid = lv.grid[sel], lv.values[sel], lv.valid[sel]
     sd, hess, h_inv, n_valid = lv.sd[j][sel], lv.hessian[j][sel], lv.h_inv[j][sel], lv.n_valid[sel]
-    A0, t0 = start[:, :4].reshape(-1, 2, 2), start[:, 4:]
-    A, t = A0.clone(), t0.clone()
+    W0 = start
+    W = start.clone()
     code = torch.zeros(k, dtype=torch.long, device=dev)
     its = torch.zeros(k, dtype=torch.long, device=dev)
     move = torch.zeros(k, dtype=dt, device=dev)
@@ -201,8 +215,7 @@ def _level(
     active = torch.ones(k, dtype=torch.bool, device=dev)
 
     def flush() -> None:
-        out_w[rows] = torch.cat([A.reshape(-1, 4), t], dim=1)
-        out_code[rows], out_its[rows], out_move[rows] = code, its, move
+        out_w[rows], out_code[rows], out_its[rows], out_move[rows] = W, code, its, move
 
     for _ in range(max_iterations):
         n_active = int(active.sum())
@@ -212,11 +225,11 @@ def _level(
             flush()
             keep = torch.nonzero(active).squeeze(1)
             rows, grid, values, valid = rows[keep], grid[keep], values[keep], valid[keep]
-            sd, hess, h_inv = sd[keep], hess[keep], h_inv[keep]
-            n_valid, A0, t0, A, t = n_valid[keep], A0[keep], t0[keep], A[keep], t[keep]
-            code, its, move, active = code[keep], its[keep], move[keep], active[keep]
+            sd, hess, h_inv, n_valid = sd[keep], hess[keep], h_inv[keep], n_valid[keep]
+            W0, W, code, its = W0[keep], W[keep], code[keep], its[keep]
+            move, active = move[keep], active[keep]
         its += active
-        warped, ok = _sample(img, support, A, t, grid)
+        warped, ok = _sample(fr, W, grid)
         ok &= valid
         cnt = ok.sum(dim=1)
         outside = cnt < lv.min_valid
@@ -235,48 +248,41 @@ def _level(
             safe = torch.where(good[:, None, None], Hm, eye)
             x[part] = torch.linalg.solve(safe, b[part])
             singular[part] = ~good
-        ncol = x.shape[1]
-        gain = 1.0 + x[:, ncol - 2]
+        gain = 1.0 + x[:, -2]
         diverged = ~torch.isfinite(gain)
         gain = gain.clamp(_GAIN_RANGE[0], _GAIN_RANGE[1])
         if affine:
             dp = x[:, :6] / gain[:, None]
         else:
-            dp = torch.zeros((x.shape[0], 6), dtype=dt, device=dev)
-            dp[:, 4:] = x[:, :2] / gain[:, None]
-        A_new, t_new = _compose_inverse(A, t, dp)
-        dn = A_new[:, 0, 0] * A_new[:, 1, 1] - A_new[:, 0, 1] * A_new[:, 1, 0]
-        finite = torch.isfinite(A_new.sum(dim=(1, 2)) + t_new.sum(dim=1))
+            dp = torch.nn.functional.pad(x[:, :2] / gain[:, None], (4, 0))
+        W_new, invertible = _compose_inverse(W, dp)
+        dn = W_new[:, 0, 0] * W_new[:, 1, 1] - W_new[:, 0, 1] * W_new[:, 1, 0]
+        finite = invertible & torch.isfinite(W_new).all(dim=2).all(dim=1)
         degenerate = ~(finite & (dn > _DET_RANGE[0]) & (dn < _DET_RANGE[1]))
-        fail = torch.full_like(code, OK)
-        for cond, c in ((degenerate, DEGENERATE), (diverged, DIVERGED), (singular, SINGULAR)):
-            fail = torch.where(cond, c, fail)
+        fail = torch.where(degenerate, DEGENERATE, OK)
+        fail = torch.where(diverged, DIVERGED, fail)
+        fail = torch.where(singular, SINGULAR, fail)
         fail = torch.where(outside, OUTSIDE, fail)
         stepped = (fail == OK) & active
-        step = _corner_move(corners, A, t, A_new, t_new)
-        moved = _corner_move(corners, A0, t0, A_new, t_new)
-        A = torch.where(stepped[:, None, None], A_new, A)
-        t = torch.where(stepped[:, None], t_new, t)
+        step, moved = _corner_moves(corners, torch.stack([W, W0]), W_new).unbind(0)
+        W = torch.where(stepped[:, None, None], W_new, W)
         move = torch.where(stepped, moved, move)
         code = torch.where(active, fail, code)
-        done = (fail != OK) | (step < eps) | (moved > early)
-        active &= ~done
+        active &= ~((fail != OK) | (step < eps) | (moved > early))
     flush()
     return out_code, out_w, out_its, out_move
 
 
 def _evaluate(
-    lv: _LevelBatch, sel: torch.Tensor, img: torch.Tensor, support: torch.Tensor | None,
-    w: torch.Tensor,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
+    lv: _LevelBatch, sel: torch.Tensor, fr: _Frame, W: torch.Tensor
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(rms after gain and bias, zncc) per target at level 0 (:func:`~._lk_jit.evaluate`)."""
     import torch
 
-    A = w[:, :4].reshape(-1, 2, 2)
-    warped, ok = _sample(img, support, A, w[:, 4:], lv.grid[sel])
+    warped, ok = _sample(fr, W, lv.grid[sel])
     ok &= lv.valid[sel]
     values = lv.values[sel]
-    okf = ok.to(w.dtype)
+    okf = ok.to(W.dtype)
     cnt = okf.sum(dim=1)
     mw = (warped * okf).sum(dim=1) / cnt.clamp_min(1.0)
     mt = (values * okf).sum(dim=1) / cnt.clamp_min(1.0)
@@ -330,13 +336,15 @@ def track_batch(
         if idx.size == 0:
             continue
         start = np.hstack([A[idx], t0[idx] / 2.0**k])
+        start_w = np.stack([start[:, [0, 1, 4]], start[:, [2, 3, 5]]], axis=1)
         sel = torch.as_tensor(idx, device=dev)
+        fr = _frame(images[k], supports[k], dt)
         code_t, w_t, it_t, move_t = _level(
-            batch.levels[k], sel, images[k], supports[k], torch.as_tensor(start, device=dev).to(dt),
-            affine, int(max_iterations), eps_px if k == 0 else coarse_eps_px,
-            _EARLY_STOP * step_limit_px,
+            batch.levels[k], sel, fr, torch.as_tensor(start_w, device=dev).to(dt), affine,
+            int(max_iterations), eps_px if k == 0 else coarse_eps_px, _EARLY_STOP * step_limit_px,
         )  # fmt: skip
-        code, w = code_t.cpu().numpy(), w_t.double().cpu().numpy()
+        code, w3 = code_t.cpu().numpy(), w_t.double().cpu().numpy()
+        w = np.hstack([w3[:, 0, :2], w3[:, 1, :2], w3[:, :, 2]])
         its, move = it_t.cpu().numpy(), move_t.double().cpu().numpy()
         iterations[idx] += its
         for m in np.flatnonzero(code != OK).tolist():
@@ -359,10 +367,12 @@ def track_batch(
     rms, zncc = np.full(K, math.nan), np.full(K, math.nan)
     gi = np.flatnonzero(good)
     if gi.size:
-        final = torch.as_tensor(np.hstack([A[gi], t0[gi]]), device=dev).to(dt)
+        final = np.stack([np.column_stack([A[gi, :2], t0[gi, 0]]),
+                          np.column_stack([A[gi, 2:], t0[gi, 1]])], axis=1)  # fmt: skip
         rms[gi], zncc[gi] = _evaluate(
-            batch.levels[0], torch.as_tensor(gi, device=dev), images[0], supports[0], final
-        )
+            batch.levels[0], torch.as_tensor(gi, device=dev), _frame(images[0], supports[0], dt),
+            torch.as_tensor(final, device=dev).to(dt),
+        )  # fmt: skip
     out: list[LKResult] = []
     for i in range(K):
         it = int(iterations[i])
