@@ -4,15 +4,17 @@
 ``builtin``: ``skimage`` takes the regolith-like photographs scikit-image ships (``moon``,
 ``gravel``; no download), a folder takes every PNG / TIFF / PDS3 IMG image in it and its
 subfolders (:func:`rovertrack.datasets.images.read_image`). Each photograph is made a texture by
-:func:`albedo_texture`: the most homogeneous square window (no sky, no hardware), resized to a
+:func:`albedo_texture`: the most homogeneous square window (no sky, no hardware), reduced to a
 power of two, high-passed and contrast-normalised (less a large Gaussian blur, divided by the
 local standard deviation: illumination gradients and shading go), softly clipped, and blended
 seamlessly with itself shifted by half a period (:func:`~rovertrack.sim.texture.tileable`).
 
-The ground mixes two such textures (``texel_m`` and 6.3 ``texel_m`` per texel, rotated and
-shifted per ``seed``) cross-faded by smooth noise, with a slow albedo variation; rocks use a third
-by triplanar mapping at ``texel_m``. Sampling is trilinear from mip pyramids chosen by each
-pixel's footprint (:class:`~rovertrack.sim.texture.Mipmap`), so both eyes of a stereo pair see
+The ground adds two such textures (``texel_m`` and 6.3 ``texel_m`` per texel, rotated and
+shifted per ``seed``, the finer one's contrast varied by smooth noise), a procedural grain of
+0.6 mm texels (detail where a view comes closer than a texel per pixel) and a slow albedo
+variation; rocks use a third photograph and the grain by triplanar mapping. Sampling is
+trilinear from mip pyramids chosen by each pixel's footprint (distance x pixel angle /
+sqrt(cos incidence): :class:`~rovertrack.sim.texture.Mipmap`), so both eyes of a stereo pair see
 the same low-passed texture, not their own aliasing.
 """
 
@@ -35,6 +37,8 @@ _GROUND_CONTRAST = (0.35, 0.15)  # the finer and the coarser ground layer
 _SECOND_SCALE = 6.3  # the coarser ground layer's texel over the finer one's
 _LARGE_CONTRAST = 0.08
 _BLEND_TILE_M = 17.0
+_GRAIN_TEXEL_M = 0.0006  # procedural grain: 0.6 mm texels, a 15 cm period
+_GRAIN_CONTRAST = 0.10
 _SKIMAGE = ("moon", "gravel")
 
 
@@ -51,10 +55,10 @@ def _grey(image: ArrayLike, where: str) -> NDArray[np.float32]:
 def _window(img: NDArray[np.float32], rng: np.random.Generator) -> NDArray[np.float32]:
     """A square window of half the image's smaller side where the texture is homogeneous.
 
-    Each of 5 x 5 candidate windows is scored by the fraction of its pixels whose local
-    standard deviation lies within a factor 2 of the image's median (sky and smooth hardware
-    fall below, edges of hardware above) and which are not saturated; one of the windows that
-    score within 10 % of the best is drawn from ``rng`` (a per-seed offset).
+    Each of 7 x 7 candidate windows is scored by the fraction of its pixels that look like the
+    image's typical ground: local standard deviation and local mean both within a factor 1.6
+    of the image's medians (sky, hardware and its edges fall outside), not saturated. One of the
+    windows that score within 5 % of the best is drawn from ``rng`` (a per-seed offset).
     """
     import cv2
 
@@ -62,15 +66,18 @@ def _window(img: NDArray[np.float32], rng: np.random.Generator) -> NDArray[np.fl
     s = max(32, min(h, w) // 2)
     blur = cv2.GaussianBlur(img, (0, 0), 4.0)
     local = np.sqrt(np.maximum(cv2.GaussianBlur(img * img, (0, 0), 4.0) - blur * blur, 0.0))
-    med = float(np.median(local))
+    mean = cv2.GaussianBlur(img, (0, 0), 16.0)
+    med_s, med_m = float(np.median(local)), float(np.median(mean))
     lo, hi = float(img.min()), float(img.max())
-    ok = (local > 0.5 * med) & (local < 2.0 * med) & (img > lo) & (img < hi)
+    ok = (local > med_s / 1.6) & (local < 1.6 * med_s) & (img > lo) & (img < hi)
+    if med_m > 0:
+        ok &= (mean > med_m / 1.6) & (mean < 1.6 * med_m)
     cands = []
-    for y0 in np.linspace(0, h - s, 5).astype(int):
-        for x0 in np.linspace(0, w - s, 5).astype(int):
+    for y0 in np.linspace(0, h - s, 7).astype(int):
+        for x0 in np.linspace(0, w - s, 7).astype(int):
             cands.append((float(ok[y0 : y0 + s, x0 : x0 + s].mean()), int(y0), int(x0)))
     best = max(c[0] for c in cands)
-    good = [c for c in cands if c[0] >= 0.9 * best]
+    good = [c for c in cands if c[0] >= 0.95 * best]
     _, y0, x0 = good[int(rng.integers(len(good)))]
     return img[y0 : y0 + s, x0 : x0 + s]
 
@@ -87,13 +94,14 @@ def albedo_texture(
     rng : numpy.random.Generator
         Picks the window among the homogeneous ones (:func:`_window`).
     size : int
-        Side of the result, a power of two.
+        Side of the result, a power of two (or the largest power of two within the window
+        when that is smaller: a photograph is never magnified).
     where : str
         Names the image in errors.
 
     Returns
     -------
-    texture : (size, size) ndarray of float32
+    texture : (n, n) ndarray of float32, n <= size
     """
     import cv2
 
@@ -101,13 +109,15 @@ def albedo_texture(
         msg = f"size: expected a power of two >= 2, got {size}"
         raise ShapeError(msg)
     img = _window(_grey(image, where), rng)
-    interp = cv2.INTER_AREA if img.shape[0] >= size else cv2.INTER_CUBIC
-    img = cv2.resize(img, (size, size), interpolation=interp).astype(np.float32)
+    # Never magnified: a window smaller than ``size`` gives the largest power of two inside it.
+    size = min(size, 1 << (img.shape[0].bit_length() - 1))
+    img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA).astype(np.float32)
     # High-pass and contrast normalisation: shading and illumination gradients removed.
     sigma = size / 16.0
     img = img - cv2.GaussianBlur(img, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
     local = np.sqrt(cv2.GaussianBlur(img * img, (0, 0), 2.0 * sigma, borderType=cv2.BORDER_REFLECT))
-    floor = max(0.25 * float(np.median(local)), 1e-6)
+    # The floor keeps smooth areas (8-bit steps, sky) from being amplified into noise.
+    floor = max(0.5 * float(np.median(local)), 1e-6)
     img = (img / np.maximum(local, floor)).astype(np.float32)
     if float(img.std()) < 1e-6:
         msg = f"{where}: has no texture (a constant image)"
@@ -211,6 +221,10 @@ class PhotoTextureSet(TextureSet):
         self._blend = _Planar(blend, float(rng.uniform(0, np.pi)), rng.uniform(0, 17.0, 2), 1.0)
         self._rock = Mipmap(tex[2], texel)
         self._rock_log2_texel = np.float32(np.log2(self._rock.texel_m))
+        # Grain finer than the photographs' texels, for views closer than a texel per pixel.
+        grain = Mipmap(_noise(rng, 256, (0.6, 1.5), 1), _GRAIN_TEXEL_M)
+        self._grain = _Planar(grain, float(rng.uniform(0, np.pi)), rng.uniform(0, 1.0, 2), 1.0)
+        self._rock_detail = (grain, _GRAIN_CONTRAST)
 
     def ground_albedo_at(self, x: ArrayLike, y: ArrayLike, footprint_m: ArrayLike) -> F32:
         """Albedo of the ground at world ``(x, y)`` (two (N,) arrays) for pixel footprints."""
@@ -222,11 +236,12 @@ class PhotoTextureSet(TextureSet):
             return np.full(len(x), self.mean_soil_albedo, dtype=np.float32)
         log2_fp = _lod(footprint_m, len(x))
         noise = self._blend(x, y, None)
-        a = 1.0 / (1.0 + np.exp(np.float32(-2.0) * noise[:, 0]))
-        b = 1.0 - a
         fine, coarse = (layer(x, y, log2_fp) * np.float32(layer.contrast) for layer in self._layers)
-        # Cross-faded so that the variance of the mix stays that of one layer.
-        mix = (fine * a + coarse * b) / np.sqrt(a * a + b * b)
-        mod = mix + np.float32(_LARGE_CONTRAST) * noise[:, 1]
+        # The fine layer everywhere (its contrast varying by +-40 % with smooth noise), the
+        # coarse one over it, the grain and a slow albedo variation.
+        mod = fine * (np.float32(1.0) + np.float32(0.4) * np.tanh(noise[:, 0]))
+        mod += coarse
+        mod += np.float32(_GRAIN_CONTRAST) * self._grain(x, y, log2_fp)
+        mod += np.float32(_LARGE_CONTRAST) * noise[:, 1]
         out = np.float32(self.mean_soil_albedo) * (1.0 + np.float32(self.contrast) * mod)
         return np.clip(out, np.float32(0.1 * self.mean_soil_albedo), np.float32(1.0))

@@ -344,13 +344,20 @@ _MISSING = object()
 
 
 def _provenance(cfg: SimConfig, scene: Scene) -> dict[str, Any]:
-    """The traverse's provenance: the parameters (the keys added since the first traverses left
-    out at the value that reproduces those, so the default presets write the same manifest)
-    and, for photographic albedo, which photographs the seed picked."""
+    """The traverse's provenance: the parameters and, for photographic albedo, which
+    photographs the seed picked."""
+    params = to_dict(cfg)
+    # A traverse of one of the classic worlds (every scene-family key at the value of the
+    # traverses made before those keys) writes the manifest it always did; any other writes all.
+    classic = all(
+        params[section][k] == v
+        for section, keys in _SCENE_FAMILY_KEYS.items()
+        for k, v in keys.items()
+    )
     out: dict[str, Any] = {
         "generator": "rovertrack simulate",
         "version": __version__,
-        "parameters": _without_added(to_dict(cfg), _SCENE_FAMILY_KEYS),
+        "parameters": _without_added(params, _SCENE_FAMILY_KEYS) if classic else params,
     }
     sources = getattr(scene.renderer.textures, "sources", None)
     if sources is not None:

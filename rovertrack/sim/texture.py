@@ -278,6 +278,10 @@ class TextureSet:
         Scales every texture contrast (0 gives uniform soil and rocks).
     """
 
+    #: A fine-grain texture and its contrast added to the rocks' (None here: the photographic
+    #: sets of :mod:`rovertrack.sim.albedo` set one).
+    _rock_detail: tuple[Mipmap, float] | None = None
+
     def __init__(
         self,
         seed: int = 0,
@@ -404,5 +408,16 @@ class TextureSet:
             + w[:, 1] * self._rock.sample_texels(cx, cz, lod)
             + w[:, 2] * self._rock.sample_texels(cx, cy, lod)
         ) / np.sqrt((w**2).sum(axis=1))
+        detail = self._rock_detail
+        if detail is not None:  # fine grain for close views (photographic sets)
+            mip, gain = detail
+            qd = (p / mip.texel_m).astype(np.float32)
+            dx, dy, dz = (np.ascontiguousarray(qd[:, k]) for k in range(3))
+            lod_d = _lod(footprint_m, len(p)) - np.float32(np.log2(mip.texel_m))
+            t = t + np.float32(gain / _ROCK_CONTRAST) * (
+                w[:, 0] * mip.sample_texels(dy, dz, lod_d)
+                + w[:, 1] * mip.sample_texels(dx, dz, lod_d)
+                + w[:, 2] * mip.sample_texels(dx, dy, lod_d)
+            ) / np.sqrt((w**2).sum(axis=1))
         out = base * (1.0 + self.contrast * _ROCK_CONTRAST * t)
         return np.clip(out, 0.0, 1.0).astype(np.float32)
