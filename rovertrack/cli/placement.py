@@ -56,7 +56,11 @@ def place(
 
     Writes placement.json (per stop: the surface, the commanded move, manipulability, IK
     joints, predicted error; metrics: placement_err_mm at the last stop where truth exists)
-    and placement.csv.
+    and placement.csv. RUN is the output of ``rovertrack run TRAVERSE -o RUN``.
+
+    \b
+    Example:
+      rovertrack place out/demo/traverse --run out/run
     """
     from rovertrack.fileio import atomic_write_text, ensure_dir
     from rovertrack.placement.run import place_traverse, placement_csv
