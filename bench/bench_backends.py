@@ -106,16 +106,33 @@ def prepare(s: dict[str, Any]) -> dict[str, Any]:
     return {"sources": sources, "maps": maps, "lk": lk, "truth": truth, "pred": pred}
 
 
-def update(backend: Any, s: dict[str, Any], prep: dict[str, Any]) -> list[list[Any]]:
-    """One update for every target: pyramid, template warps, NCC, LK per template size."""
+def update(
+    backend: Any,
+    s: dict[str, Any],
+    prep: dict[str, Any],
+    stages: dict[str, list[float]] | None = None,
+) -> list[list[Any]]:
+    """One update for every target: pyramid, template warps, NCC, LK per template size
+    (``stages``: each stage's process CPU seconds are appended to it)."""
+    clock = [time.process_time()]
+
+    def lap(name: str) -> None:
+        now = time.process_time()
+        if stages is not None:
+            stages.setdefault(name, []).append(now - clock[0])
+        clock[0] = now
+
     pyr = backend.pyramid(s["second"], LEVELS)
+    lap("pyramid")
     valid = [np.ones(src.shape, bool) for src in prep["sources"]]
     n = 2 * NCC_HALF + 1
     tpl, tmask = backend.warp_templates(prep["sources"], valid, prep["maps"], n)
+    lap("template warps")
     half = (WINDOW_HALF / 2**NCC_LEVEL,) * 2
     matches = backend.ncc_search(
         pyr, NCC_LEVEL, tpl, to_level(prep["pred"], NCC_LEVEL), half, template_masks=tmask
     )
+    lap("NCC")
     ok = [i for i, m in enumerate(matches) if m.ok]
     w0 = np.stack(
         [np.hstack([np.eye(2), from_level(matches[i].pixel, NCC_LEVEL)[:, None]]) for i in ok]
@@ -124,6 +141,7 @@ def update(backend: Any, s: dict[str, Any], prep: dict[str, Any]) -> list[list[A
     for templates in prep["lk"]:
         chosen: list[AffineTemplate] = [templates[i] for i in ok]
         out.append(backend.track_affine(chosen, pyr, w0, max_iterations=_P.lk_max_iterations))
+    lap(f"LK ({len(LK_HALVES)} sizes)")
     return [ok, *out]
 
 
@@ -172,7 +190,9 @@ def bench(targets: list[int], repeat: int, threads: int, seed: int) -> str:
     import torch
 
     cv2.setNumThreads(threads)
-    rows = []
+    rows: list[str] = []
+    stage_rows: list[str] = []
+    stage_names: list[str] = []
     for k in targets:
         s = scene(np.random.default_rng(seed), k)
         prep = prepare(s)
@@ -215,6 +235,16 @@ def bench(targets: list[int], repeat: int, threads: int, seed: int) -> str:
                 f"| {sum(r.ok for r in big)} | {err:.3f} | {diff:.4f} |"
             )
             print(rows[-1], file=sys.stderr)
+        # Where the time goes: each stage's median CPU time, the backends taking turns.
+        stages: list[dict[str, list[float]]] = [{} for _ in pairs]
+        for _ in range(repeat):
+            for (_, b), st in zip(pairs, stages, strict=True):
+                update(b, s, prep, st)
+        for (_, b), st in zip(pairs, stages, strict=True):
+            name = b.name if b.name == "numpy" else f"torch {str(b.dtype)[6:]}"
+            cells = " | ".join(f"{1e3 * statistics.median(v):.1f}" for v in st.values())
+            stage_rows.append(f"| {k} | {name} | {cells} |")
+            stage_names = list(st)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     head = (
         f"One update = pyramid + template warps + NCC + affine LK ({len(LK_HALVES)} template "
@@ -225,7 +255,12 @@ def bench(targets: list[int], repeat: int, threads: int, seed: int) -> str:
         "| x numpy (CPU) | NCC ok | LK ok | LK error, median (px) | max diff. from numpy (px) |\n"
         "|---|---|---|---|---|---|---|---|---|---|---|---|\n"
     )
-    return head + "\n".join(rows)
+    stages_head = (
+        "\n\nCPU milliseconds per stage of one update (medians):\n\n"
+        f"| targets | backend | {' | '.join(stage_names)} |\n"
+        f"|---|---|{'---|' * len(stage_names)}\n"
+    )
+    return head + "\n".join(rows) + stages_head + "\n".join(stage_rows)
 
 
 def main(argv: list[str] | None = None) -> int:
