@@ -306,16 +306,18 @@ def test_a_killed_rerun_leaves_the_complete_output_then_resume_finishes(
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and proc.poll() is None:
-            if len(list((part / "overlays").glob("*.png"))) >= 2:
+            if len(list((part / "overlays").glob("*.png"))) >= 3:
                 break
             time.sleep(0.05)
         assert proc.poll() is None, "the run ended before it could be killed"
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.wait(timeout=30)
+    pngs = list((part / "overlays").glob("*.png"))
     assert _files(out) == before  # the complete run, untouched
     res = run_traverse(small_traverse, out, resume=True)
-    assert res.work.overlays_kept >= 2 and not part.exists()
+    # The last PNG's state.json record may not be written when the kill falls between them.
+    assert res.work.overlays_kept >= len(pngs) - 1 >= 2 and not part.exists()
     assert _stable_rows(out) == _stable_rows(reference)
     assert _files(out / "overlays") == _files(reference / "overlays")
     m, r = (json.loads((f / "metrics.json").read_text()) for f in (out, reference))

@@ -164,12 +164,15 @@ def test_a_killed_run_leaves_only_complete_files(
     rows = read_frames(part)
     assert 3 <= len(rows) < 8 and not out.exists()
     assert all(len(r) == len(FRAME_COLUMNS) for r in rows)
-    for p in (part / "overlays").glob("*.png"):
+    pngs = list((part / "overlays").glob("*.png"))
+    for p in pngs:
         assert cv2.imread(str(p)) is not None, p
     json.loads((part / "state.json").read_text())
     assert not (part / "metrics.json").exists()
     res = run_traverse(small_traverse, out, resume=True)
-    assert res.work.overlays_kept >= 3
+    # An overlay is recorded in state.json just after its PNG is written: the kill may fall
+    # between the two for the last one, which is then drawn again.
+    assert res.work.overlays_kept >= len(pngs) - 1 >= 2
     assert not list(out.rglob(".*.tmp")) and not part.exists()
     assert _stable_rows(out) == _stable_rows(reference)
     assert _stable_metrics(out) == _stable_metrics(reference)
