@@ -376,3 +376,17 @@ def test_lk_bad_input(name: str, images: Any) -> None:
     flip[0, 0, 0] = -1.0
     with pytest.raises(ShapeError, match=r"warps0\[0\]: A must be invertible"):
         b.track_affine(templates, pyr, flip)
+
+
+def test_torch_backend_takes_a_numpy_pyramid(torch_backends: dict[str, Any], images: Any) -> None:
+    second, templates, w0, _ = _lk_inputs(8, images, seed=7)
+    nb, b = NumpyBackend(), torch_backends["float64"]
+    pyr = nb.pyramid(second, 2)
+    ref = nb.track_affine(templates, pyr, w0)
+    got = b.track_affine(templates, pyr, w0)  # converted to tensors on the way in
+    again = b.track_affine(templates, pyr, w0)  # the stacked templates are reused
+    for r, g, a in zip(ref, got, again, strict=True):
+        assert _corner_error(g.warp, r.warp, 10.0) < LK_TOL["float64"]
+        assert np.array_equal(g.warp, a.warp)
+    assert len(b._batches) == 1
+    assert b.track_affine([], pyr, np.zeros((0, 2, 3))) == []
