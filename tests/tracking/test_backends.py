@@ -359,12 +359,14 @@ def test_lk_bad_input(name: str, images: Any) -> None:
     pyr = b.pyramid(second, 2)
     bad = w0.copy()
     bad[1, :, 2] = (-5.0, 10.0)
-    with pytest.raises(ShapeError, match=r"warps0\[:, :, 2\]\[1\]: target \(-5, 10\) is outside"):
+    with pytest.raises(ShapeError, match=r"warps0\[1\]: target \(-5, 10\) is outside the 320x320"):
         b.track_affine(templates, pyr, bad)
-    dup = w0.copy()
-    dup[2] = dup[0]
-    with pytest.raises(ShapeError, match=r"\[2\]: duplicates target 0"):
-        b.track_affine(templates, pyr, dup)
+    twice = [templates[0], templates[1], templates[0]]
+    with pytest.raises(ShapeError, match=r"templates\[2\]: the same template as templates\[0\]"):
+        b.track_affine(twice, pyr, w0)
+    same_start = w0.copy()
+    same_start[2] = same_start[0]  # two targets may start from one pixel
+    assert len(b.track_affine(templates, pyr, same_start)) == 3
     with pytest.raises(ShapeError, match=r"warps0: expected \(K, 2, 3\)"):
         b.track_affine(templates, pyr, w0[:, :, :2])
     with pytest.raises(ShapeError, match="templates: expected 3 templates"):

@@ -159,7 +159,10 @@ def check_maps(maps: ArrayLike, k: int) -> FloatArray:
 
 
 def check_warps(warps0: ArrayLike, shape: tuple[int, int]) -> FloatArray:
-    """(K, 2, 3) warps ``[A | t]`` with det(A) > 0 and distinct ``t`` inside the image."""
+    """(K, 2, 3) warps ``[A | t]`` with det(A) > 0 and ``t`` inside the image.
+
+    Two targets may start from one pixel (two templates' NCC answers can coincide); the same
+    target twice is its template twice (:func:`check_batch_templates`)."""
     w = np.array(warps0, dtype=np.float64)
     if w.ndim != 3 or w.shape[1:] != (2, 3):
         msg = f"warps0: expected (K, 2, 3) affine warps [A | t], got shape {w.shape}"
@@ -173,16 +176,28 @@ def check_warps(warps0: ArrayLike, shape: tuple[int, int]) -> FloatArray:
         i = int(np.flatnonzero(det <= 0)[0])
         msg = f"warps0[{i}]: A must be invertible and keep orientation, got det(A) = {det[i]:.3g}"
         raise ShapeError(msg)
-    check_targets(w[:, :, 2], shape, "warps0[:, :, 2]")
+    t = w[:, :, 2]
+    H, W = shape
+    out = ~((t[:, 0] >= -0.5) & (t[:, 0] <= W - 0.5) & (t[:, 1] >= -0.5) & (t[:, 1] <= H - 0.5))
+    if out.any():
+        i = int(np.flatnonzero(out)[0])
+        msg = f"warps0[{i}]: target ({t[i, 0]:g}, {t[i, 1]:g}) is outside the {W}x{H} image"
+        raise ShapeError(msg)
     return w
 
 
 def check_batch_templates(templates: Sequence[AffineTemplate], k: int) -> None:
-    """K affine templates of one layout (levels and half sizes), as one batch needs."""
+    """K distinct affine templates of one layout (levels and half sizes), as one batch needs
+    (one template twice is one target twice: its results would count twice)."""
     if len(templates) != k:
         msg = f"templates: expected {k} templates (one per warp), got {len(templates)}"
         raise ShapeError(msg)
+    seen: dict[int, int] = {}
     for i, t in enumerate(templates):
+        if id(t) in seen:
+            msg = f"templates[{i}]: the same template as templates[{seen[id(t)]}] (a target twice)"
+            raise ShapeError(msg)
+        seen[id(t)] = i
         if not isinstance(t, AffineTemplate):
             msg = f"templates[{i}]: expected an AffineTemplate (make_template), got {type(t)}"
             raise ShapeError(msg)
