@@ -392,3 +392,26 @@ def test_torch_backend_takes_a_numpy_pyramid(torch_backends: dict[str, Any], ima
         assert np.array_equal(g.warp, a.warp)
     assert len(b._batches) == 1
     assert b.track_affine([], pyr, np.zeros((0, 2, 3))) == []
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_ncc_windows_clipped_by_the_border(
+    torch_backends: dict[str, Any], images: Any, dtype: str
+) -> None:
+    """Windows cut by the image's edges (no margin for the sub-pixel fit on that side)."""
+    first, second = images
+    lv1 = NumpyBackend().pyramid(first, 3).images[2]
+    pts = np.array([[6.0, 40.0], [73.0, 30.0], [40.0, 6.0], [30.0, 73.0], [6.0, 6.0]])
+    tpls = np.stack(
+        [np.pad(lv1, 6, mode="reflect")[int(v) : int(v) + 13, int(u) : int(u) + 13] for u, v in pts]
+    )
+    pred = to_level(truth(pts * 4.0), 2)
+    pred = np.clip(pred, 0.0, 79.0)
+    nb, b = NumpyBackend(), torch_backends[dtype]
+    ref = nb.ncc_search(nb.pyramid(second, 3), 2, tpls, pred, (5.0, 5.0), min_score=0.3)
+    got = b.ncc_search(b.pyramid(second, 3), 2, tpls, pred, (5.0, 5.0), min_score=0.3)
+    assert [m.reason for m in got] == [m.reason for m in ref]
+    assert sum(m.ok for m in ref) >= 3
+    for r, g in zip(ref, got, strict=True):
+        if r.ok:
+            assert abs(g.score - r.score) < 1e-4 and np.abs(g.pixel - r.pixel).max() < 1e-3
