@@ -120,27 +120,32 @@ def run(paths: list[Path], label: str, jobs: int, workers: int) -> dict[str, Any
 def table(results: list[dict[str, Any]], n: int) -> str:
     n_ok = [sum(s != "failed" for s in r["statuses"]) for r in results]
     same = all(r["frames"] == results[0]["frames"] for r in results)
-    base = {0: results[0]["wall_s"], 1: results[2]["wall_s"] if len(results) > 2 else None}
     lines = [
         f"{n} traverses of the `small` preset (seeds 1-{n}, 8 tracked images each); "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}; every process single-threaded.",
         "",
-        "| configuration | processes | wall s | traverses/s | speedup | completed |",
-        "|---|---|---|---|---|---|",
+        "| configuration | processes | wall s | traverses/s | speedup | 1 traverse s "
+        "| speedup after the first | completed |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r, ok in zip(results, n_ok, strict=True):
-        ref = base[1] if r["workers"] else base[0]
-        speed = f"{ref / r['wall_s']:.2f}x" if ref else ""
+        ref = results[2] if r["workers"] else results[0]
+        speed = ref["wall_s"] / r["wall_s"]
+        more = r["wall_s"] - r["one_s"]
+        after = (ref["wall_s"] - ref["one_s"]) / more if more > 0 and n > 1 else float("nan")
         procs = r["workers"] or r["jobs"]
         lines.append(
             f"| {r['label']} | {procs} | {r['wall_s']:.1f} | {n / r['wall_s']:.3f} | "
-            f"{speed} | {ok}/{n} |"
+            f"{speed:.2f}x | {r['one_s']:.1f} | {after:.2f}x | {ok}/{n} |"
         )
     lines += [
         "",
-        "Speedup: against `--jobs 1` for the local runs, against 1 worker for dask. Every "
-        f"configuration wrote the same frames.csv (timings aside): {'yes' if same else 'NO'}.",
+        "Speedup: against `--jobs 1` for the local runs, against 1 worker for dask, on the "
+        "command's wall time. `1 traverse s`: the same command on the first traverse alone "
+        "(start-up, imports, connecting, one traverse); `speedup after the first`: the same "
+        "ratio on the time the other traverses add (wall minus that). Every configuration "
+        f"wrote the same frames.csv (timings aside): {'yes' if same else 'NO'}.",
     ]
     return "\n".join(lines)
 
@@ -153,7 +158,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.n < 1:
         ap.error("--n: expected at least 1 traverse")
     paths = traverses(args.n)
-    results = [run(paths, label, jobs, workers) for label, jobs, workers in CONFIGS]
+    results = []
+    for label, jobs, workers in CONFIGS:
+        one = run(paths[:1], label, jobs, workers)  # the fixed cost: start-up and one traverse
+        results.append({**run(paths, label, jobs, workers), "one_s": one["wall_s"]})
     body = table(results, args.n)
     _sections.publish(
         body,
