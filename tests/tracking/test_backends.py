@@ -390,7 +390,10 @@ def test_torch_backend_takes_a_numpy_pyramid(torch_backends: dict[str, Any], ima
     for r, g, a in zip(ref, got, again, strict=True):
         assert _corner_error(g.warp, r.warp, 10.0) < LK_TOL["float64"]
         assert np.array_equal(g.warp, a.warp)
-    assert len(b._batches) == 1
+    stacked = b.stack(templates)
+    other = [make_template(images[0], p, 6, levels=2) for p in w0[:3, :, 2]]
+    b.stack(other)
+    assert b.stack(templates) is stacked  # several sets stay cached
     assert b.track_affine([], pyr, np.zeros((0, 2, 3))) == []
 
 

@@ -35,7 +35,10 @@ _STATUS = {OUTSIDE: "outside_image", SINGULAR: "singular", DIVERGED: "diverged"}
 
 @dataclass(frozen=True, eq=False)
 class _LevelBatch:
-    half: int
+    """One level of K templates; templates of several sizes are padded to the largest N with
+    invalid pixels (which every sum leaves out)."""
+
+    half: torch.Tensor  # (K,) template half sizes at the level
     grid: torch.Tensor  # (K, N, 3) homogeneous offsets (u, v, 1) at the level
     values: torch.Tensor  # (K, N)
     valid: torch.Tensor  # (K, N) bool
@@ -43,12 +46,13 @@ class _LevelBatch:
     sd: tuple[torch.Tensor, torch.Tensor]  # (K, N, 8) affine, (K, N, 4) translation
     hessian: tuple[torch.Tensor, torch.Tensor]
     h_inv: tuple[torch.Tensor, torch.Tensor]
-    min_valid: float
+    min_valid: torch.Tensor  # (K,) fewest valid samples of a step
 
 
 @dataclass(frozen=True, eq=False)
 class TemplateBatch:
-    """K affine templates of one layout stacked on a device (made once per template set).
+    """K affine templates with the same number of levels stacked on a device (made once per
+    template set).
 
     Attributes
     ----------
@@ -63,38 +67,45 @@ class TemplateBatch:
     dtype: Any
 
 
+def _padded(arrays: list[NDArray[Any]], n: int, fill: float = 0.0) -> NDArray[Any]:
+    """Stack arrays whose first axis is at most ``n`` long, padded with ``fill`` to ``n``."""
+    out = np.full((len(arrays), n, *arrays[0].shape[1:]), fill, dtype=arrays[0].dtype)
+    for i, a in enumerate(arrays):
+        out[i, : len(a)] = a
+    return out
+
+
 def stack_templates(
     templates: Sequence[AffineTemplate], device: torch.device, dtype: torch.dtype
 ) -> TemplateBatch:
-    """Stack the precomputed levels of K templates (checked to share one layout)."""
+    """Stack the precomputed levels of K templates (checked to share their number of levels;
+    their sizes may differ)."""
     import torch
 
-    def t(arrays: list[Any], dt: Any = dtype) -> torch.Tensor:
-        return torch.as_tensor(np.stack(arrays), device=device).to(dt)
+    def t(arrays: NDArray[Any] | list[Any], dt: Any = dtype) -> torch.Tensor:
+        return torch.as_tensor(np.asarray(arrays), device=device).to(dt)
 
     levels = []
     for k in range(templates[0].levels):
         lvs = [tpl._levels[k] for tpl in templates]
+        n = max(lv.valid.size for lv in lvs)
         # NaN inverses (unusable levels) never run; zeros keep them out of the products.
         h_inv = [np.nan_to_num(lv.h_inv[0]) for lv in lvs]
         h_inv_t = [np.nan_to_num(lv.h_inv[1]) for lv in lvs]
-        size = lvs[0].valid.size
+        grids = [np.vstack([lv.grid, np.ones((1, lv.grid.shape[1]), np.float32)]).T for lv in lvs]
+        grid = _padded(grids, n)
+        grid[:, :, 2] = 1.0
         levels.append(
             _LevelBatch(
-                half=lvs[0].half,
-                grid=t(
-                    [
-                        np.vstack([lv.grid, np.ones((1, lv.grid.shape[1]), np.float32)]).T
-                        for lv in lvs
-                    ]
-                ),
-                values=t([lv.values for lv in lvs]),
-                valid=t([lv.valid for lv in lvs], torch.bool),
+                half=t([float(lv.half) for lv in lvs]),
+                grid=t(grid),
+                values=t(_padded([lv.values for lv in lvs], n)),
+                valid=t(_padded([lv.valid for lv in lvs], n), torch.bool),
                 n_valid=torch.as_tensor([lv.n_valid for lv in lvs], device=device),
-                sd=(t([lv.sd for lv in lvs]), t([lv.sd_t for lv in lvs])),
+                sd=(t(_padded([lv.sd for lv in lvs], n)), t(_padded([lv.sd_t for lv in lvs], n))),
                 hessian=(t([lv.hessian for lv in lvs]), t([lv.hessian_t for lv in lvs])),
                 h_inv=(t(h_inv), t(h_inv_t)),
-                min_valid=float(max(_MIN_VALID_FRACTION * size, 9)),
+                min_valid=t([float(max(_MIN_VALID_FRACTION * lv.valid.size, 9)) for lv in lvs]),
             )
         )
     usable = np.array([tpl.usable for tpl in templates], dtype=np.bool_).reshape(len(templates), -1)
@@ -198,9 +209,11 @@ def _level(
 
     j = 0 if affine else 1
     k, dev, dt = start.shape[0], start.device, start.dtype
-    h = float(lv.half)
-    corners = torch.tensor([[-h, h, h, -h], [-h, -h, h, h], [1.0, 1.0, 1.0, 1.0]], dtype=dt,
-                           device=dev)  # fmt: skip
+    unit = torch.tensor([[-1.0, 1.0, 1.0, -1.0], [-1.0, -1.0, 1.0, 1.0], [0.0, 0.0, 0.0, 0.0]],
+                        dtype=dt, device=dev)  # fmt: skip
+    last = torch.tensor([[0.0] * 4, [0.0] * 4, [1.0] * 4], dtype=dt, device=dev)
+    corners = lv.half[sel][:, None, None] * unit + last  # (k, 3, 4)
+    min_valid = lv.min_valid[sel]
     # The working set's arrays, and where each row's answer goes (rows of the outputs).
     rows = torch.arange(k, device=dev)
     grid, values, valid = lv.grid[sel], lv.values[sel], lv.valid[sel]
@@ -226,13 +239,14 @@ def _level(
             keep = torch.nonzero(active).squeeze(1)
             rows, grid, values, valid = rows[keep], grid[keep], values[keep], valid[keep]
             sd, hess, h_inv, n_valid = sd[keep], hess[keep], h_inv[keep], n_valid[keep]
+            corners, min_valid = corners[keep], min_valid[keep]
             W0, W, code, its = W0[keep], W[keep], code[keep], its[keep]
             move, active = move[keep], active[keep]
         its += active
         warped, ok = _sample(fr, W, grid)
         ok &= valid
         cnt = ok.sum(dim=1)
-        outside = cnt < lv.min_valid
+        outside = cnt < min_valid
         e = torch.where(ok, warped - values, 0.0)
         b = torch.bmm(e[:, None, :], sd)[:, 0]
         x = (h_inv * b[:, None, :]).sum(dim=2)

@@ -41,6 +41,9 @@ from rovertrack.tracking.pyramid import as_image, as_mask
 __all__ = ["TorchBackend", "TorchPyramid"]
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
+# Template sets whose stacked tensors are kept (a batch holds the templates, so the ids of a
+# cached key are never reused while it is cached).
+_CACHED_SETS = 8
 
 
 @dataclass(eq=False)
@@ -276,15 +279,18 @@ class TorchBackend:
 
     # ------------------------------------------------------------------ LK
     def stack(self, templates: Sequence[AffineTemplate]) -> _torch_lk.TemplateBatch:
-        """The templates stacked on the device, cached while the same objects are asked for
-        (templates are cut once and matched into many images)."""
+        """The templates stacked on the device, cached for the last few template sets asked
+        for (templates are cut once and matched into many images; the tracker matches several
+        sets, one per template size, into each)."""
         key = tuple(id(t) for t in templates)
-        batch = self._batches.get(key)
+        batch = self._batches.pop(key, None)
         if batch is None or any(
             a is not b for a, b in zip(batch.templates, templates, strict=True)
         ):
             batch = _torch_lk.stack_templates(templates, self.device, self.dtype)
-            self._batches = {key: batch}
+        self._batches[key] = batch  # the most recent last
+        while len(self._batches) > _CACHED_SETS:
+            self._batches.pop(next(iter(self._batches)))
         return batch
 
     def track_affine(
