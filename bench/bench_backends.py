@@ -137,10 +137,8 @@ def update(
     w0 = np.stack(
         [np.hstack([np.eye(2), from_level(matches[i].pixel, NCC_LEVEL)[:, None]]) for i in ok]
     )
-    out = []
-    for templates in prep["lk"]:
-        chosen: list[AffineTemplate] = [templates[i] for i in ok]
-        out.append(backend.track_affine(chosen, pyr, w0, max_iterations=_P.lk_max_iterations))
+    sets: list[list[AffineTemplate]] = [[tpls[i] for i in ok] for tpls in prep["lk"]]
+    out = backend.track_affine_sets(sets, pyr, w0, max_iterations=_P.lk_max_iterations)
     lap(f"LK ({len(LK_HALVES)} sizes)")
     return [ok, *out]
 

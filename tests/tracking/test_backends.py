@@ -418,3 +418,33 @@ def test_ncc_windows_clipped_by_the_border(
     for r, g in zip(ref, got, strict=True):
         if r.ok:
             assert abs(g.score - r.score) < 1e-4 and np.abs(g.pixel - r.pixel).max() < 1e-3
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_template_sets_merged_match_numpy(
+    torch_backends: dict[str, Any], images: Any, dtype: str
+) -> None:
+    """The tracker's template sizes in one batch (padded) give each size's own answers."""
+    first, _ = images
+    second, templates, w0, _ = _lk_inputs(8, images, seed=8)
+    sets = [templates] + [
+        [make_template(first, c, h, levels=2) for c in (t.centre for t in templates)]
+        for h in (6, 8)
+    ]
+    nb, b = NumpyBackend(), torch_backends[dtype]
+    ref = nb.track_affine_sets(sets, nb.pyramid(second, 2), w0)
+    pyr = b.pyramid(second, 2)
+    merged = b.track_affine_sets(sets, pyr, w0, merge=True)
+    separate = b.track_affine_sets(sets, pyr, w0, merge=False)
+    assert [len(r) for r in merged] == [8, 8, 8]
+    for rs, ms, ss, tpls in zip(ref, merged, separate, sets, strict=True):
+        half = tpls[0].half_sizes[0]
+        assert [m.status for m in ms] == [r.status for r in rs]
+        for r, m, s in zip(rs, ms, ss, strict=True):
+            assert _corner_error(m.warp, r.warp, half) < LK_TOL[dtype]
+            assert _corner_error(m.warp, s.warp, half) < 1e-6
+            assert m.iterations == s.iterations
+    two_levels = templates[:2]
+    one_level = [make_template(first, t.centre, 6, levels=1) for t in two_levels]
+    with pytest.raises(ShapeError, match=r"sets\[1\]: 1 levels, sets\[0\] has 2"):
+        b.track_affine_sets([two_levels, one_level], pyr, w0[:2])

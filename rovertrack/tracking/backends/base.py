@@ -96,6 +96,21 @@ class TrackingBackend(Protocol):
     ) -> list[LKResult]:
         """:func:`~rovertrack.tracking.lk.track_affine` of K templates from K warps."""
 
+    def track_affine_sets(
+        self,
+        sets: Sequence[Sequence[AffineTemplate]],
+        pyramid: BackendPyramid,
+        warps0: ArrayLike,
+        *,
+        max_iterations: int = 20,
+        eps_px: float = 0.01,
+        coarse_eps_px: float = 0.1,
+        step_limit_px: float = 1.0,
+        affine: bool = True,
+        merge: bool | None = None,
+    ) -> list[list[LKResult]]:
+        """:meth:`track_affine` of several template sets (the tracker's sizes) from K warps."""
+
 
 def check_targets(points: ArrayLike, shape: tuple[int, int], name: str) -> FloatArray:
     """``points`` as a (K, 2) float64 array of distinct pixels inside an image of ``shape``.

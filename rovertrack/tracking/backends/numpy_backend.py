@@ -266,3 +266,34 @@ class NumpyBackend:
             )
             for i, tpl in enumerate(templates)
         ]
+
+    def track_affine_sets(
+        self,
+        sets: Sequence[Sequence[AffineTemplate]],
+        pyramid: BackendPyramid,
+        warps0: ArrayLike,
+        *,
+        max_iterations: int = 20,
+        eps_px: float = 0.01,
+        coarse_eps_px: float = 0.1,
+        step_limit_px: float = 1.0,
+        affine: bool = True,
+        merge: bool | None = None,
+    ) -> list[list[LKResult]]:
+        """:meth:`track_affine` of several template sets from the same K warps, one list of
+        results per set (``merge`` is the torch backend's option; a loop has nothing to
+        merge)."""
+        del merge
+        return [
+            self.track_affine(
+                tpls,
+                pyramid,
+                warps0,
+                max_iterations=max_iterations,
+                eps_px=eps_px,
+                coarse_eps_px=coarse_eps_px,
+                step_limit_px=step_limit_px,
+                affine=affine,
+            )
+            for tpls in sets
+        ]

@@ -38,12 +38,15 @@ from rovertrack.tracking.lk import AffineTemplate, LKResult
 from rovertrack.tracking.ncc import NccMatch
 from rovertrack.tracking.pyramid import as_image, as_mask
 
-__all__ = ["TorchBackend", "TorchPyramid"]
+__all__ = ["MERGE_MAX_ROWS", "TorchBackend", "TorchPyramid"]
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 # Template sets whose stacked tensors are kept (a batch holds the templates, so the ids of a
 # cached key are never reused while it is cached).
 _CACHED_SETS = 8
+#: Most rows (template sets x targets) that :meth:`TorchBackend.track_affine_sets` merges into
+#: one batch on the CPU by default (the crossover measured by bench/bench_backends.py).
+MERGE_MAX_ROWS = 384
 
 
 @dataclass(eq=False)
@@ -331,4 +334,69 @@ class TorchBackend:
             max_iterations=int(max_iterations), eps_px=float(eps_px),
             coarse_eps_px=float(coarse_eps_px), step_limit_px=float(step_limit_px),
             affine=bool(affine),
+        )  # fmt: skip
+
+    def track_affine_sets(
+        self,
+        sets: Sequence[Sequence[AffineTemplate]],
+        pyramid: BackendPyramid,
+        warps0: ArrayLike,
+        *,
+        max_iterations: int = 20,
+        eps_px: float = 0.01,
+        coarse_eps_px: float = 0.1,
+        step_limit_px: float = 1.0,
+        affine: bool = True,
+        merge: bool | None = None,
+    ) -> list[list[LKResult]]:
+        """:meth:`track_affine` of several template sets (e.g. the tracker's template sizes)
+        from the same K warps: one list of results per set.
+
+        ``merge``: run every set in one batch (the smaller templates padded to the largest),
+        which pays the fixed cost of each iteration once instead of once per set; default on
+        CUDA, and on the CPU up to :data:`MERGE_MAX_ROWS` rows (sets x targets), beyond which
+        the padded samples cost more than the iterations saved (docs/benchmarks.md).
+        """
+        pyr = self._as_pyramid(pyramid)
+        w0 = check_warps(warps0, pyr.shapes[0])
+        for j, tpls in enumerate(sets):
+            check_batch_templates(tpls, len(w0))
+            if tpls and tpls[0].levels != sets[0][0].levels:
+                msg = f"sets[{j}]: {tpls[0].levels} levels, sets[0] has {sets[0][0].levels}"
+                raise ShapeError(msg)
+        if merge is None:
+            merge = self.device.type == "cuda" or len(w0) * len(sets) <= MERGE_MAX_ROWS
+        options: dict[str, Any] = {
+            "max_iterations": max_iterations,
+            "eps_px": eps_px,
+            "coarse_eps_px": coarse_eps_px,
+            "step_limit_px": step_limit_px,
+            "affine": affine,
+        }
+        if not merge or len(sets) < 2 or len(w0) == 0:
+            return [self.track_affine(tpls, pyr, w0, **options) for tpls in sets]
+        every = [t for tpls in sets for t in tpls]
+        flat = self.track_affine_stacked(every, pyr, np.concatenate([w0] * len(sets)), **options)
+        k = len(w0)
+        return [flat[j * k : (j + 1) * k] for j in range(len(sets))]
+
+    def track_affine_stacked(
+        self,
+        templates: Sequence[AffineTemplate],
+        pyramid: BackendPyramid,
+        warps0: ArrayLike,
+        **options: Any,
+    ) -> list[LKResult]:
+        """:meth:`track_affine` of templates of several sizes (same levels) in one batch."""
+        pyr = self._as_pyramid(pyramid)
+        w0 = check_warps(warps0, pyr.shapes[0])
+        L = templates[0].levels
+        if pyr.levels < L:
+            msg = f"pyramid: the templates need {L} levels, got {pyr.levels}"
+            raise ShapeError(msg)
+        return _torch_lk.track_batch(
+            self.stack(templates), pyr.images[:L], [pyr.support(k) for k in range(L)], w0,
+            max_iterations=int(options["max_iterations"]), eps_px=float(options["eps_px"]),
+            coarse_eps_px=float(options["coarse_eps_px"]),
+            step_limit_px=float(options["step_limit_px"]), affine=bool(options["affine"]),
         )  # fmt: skip
