@@ -216,8 +216,12 @@ def _level(
     min_valid = lv.min_valid[sel]
     # The working set's arrays, and where each row's answer goes (rows of the outputs).
     rows = torch.arange(k, device=dev)
-    grid, values, valid = lv.grid[sel], lv.values[sel], lv.valid[sel]
-    sd, hess, h_inv, n_valid = lv.sd[j][sel], lv.hessian[j][sel], lv.h_inv[j][sel], lv.n_valid[sel]
+    if sel.numel() == lv.valid.shape[0]:  # every template (sel is sorted): no copies
+        grid, values, valid, n_valid = lv.grid, lv.values, lv.valid, lv.n_valid
+        sd, hess, h_inv = lv.sd[j], lv.hessian[j], lv.h_inv[j]
+    else:
+        grid, values, valid, n_valid = lv.grid[sel], lv.values[sel], lv.valid[sel], lv.n_valid[sel]
+        sd, hess, h_inv = lv.sd[j][sel], lv.hessian[j][sel], lv.h_inv[j][sel]
     W0 = start
     W = start.clone()
     code = torch.zeros(k, dtype=torch.long, device=dev)
