@@ -32,6 +32,8 @@ Mode = Literal["bar", "log", "off"]
 BAR_FORMAT = (
     "{desc}: {n_fmt}/{total_fmt} |{bar}| {elapsed} elapsed, ETA {remaining}, {rate_fmt}{postfix}"
 )
+#: The same without a total (no bar, no ETA).
+COUNT_FORMAT = "{desc}: {n_fmt} {unit} | {elapsed} elapsed, {rate_fmt}{postfix}"
 _NOTE_CHARS = 48  # the note after the bar is cut to this many characters
 _LOG_WIDTH = 100  # the bar's width when stderr is not a terminal (--progress into a file)
 
@@ -127,7 +129,7 @@ class Progress:
                 unit=self.unit,
                 initial=self.done,
                 file=self.stream,
-                bar_format=BAR_FORMAT if self.total is not None else None,
+                bar_format=BAR_FORMAT if self.total is not None else COUNT_FORMAT,
                 ncols=None if _isatty(self.stream) else _LOG_WIDTH,
                 dynamic_ncols=_isatty(self.stream),
                 leave=True,
