@@ -30,7 +30,7 @@ def test_problems_exit_1_one_per_line(tmp_path: Path) -> None:
     assert result.exit_code == 1
     lines = result.stdout.strip().splitlines()
     assert len(lines) == 3, result.stdout
-    assert lines[0] == "traverse.yaml: version: 1 was expected"
+    assert lines[0] == "traverse.yaml: version: 3 is not one of [1, 2]"
     assert "images/mast_right/000000.png: cannot be decoded" in lines[1]
     assert (
         "line 5 (frame 1, mast_left): image: images/mast_left/000001.png: no such file" in lines[2]
