@@ -69,6 +69,12 @@ class CheckedTraverse(Traverse):
         super().__init__(*args, **kwargs)
         self.problems: list[str] = []
         self._checked: set[tuple[int, str]] = set()
+        if len(self.designations) > 1:  # never dropped silently (the runner tracks one target)
+            first, *rest = (d.id for d in self.designations)
+            self.problems.append(
+                f"traverse.yaml: designation: {len(self.designations)} targets; run tracks only "
+                f"the first ({first!r}), not {', '.join(repr(r) for r in rest)}"
+            )
 
     def __enter__(self) -> CheckedTraverse:
         return self

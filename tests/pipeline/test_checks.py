@@ -75,3 +75,24 @@ def test_a_traverse_without_a_designation_is_refused(small_traverse: Path, tmp_p
     assert validate_traverse(tr).ok
     with pytest.raises(DatasetError, match="designation: the traverse has none to track"):
         check_traverse(tr)
+
+
+def test_targets_past_the_first_are_listed_as_problems_not_dropped(
+    small_traverse: Path, tmp_path: Path
+) -> None:
+    tr = copy_traverse(small_traverse, tmp_path / "t")
+    lines = (tr / "traverse.yaml").read_text().splitlines(keepends=True)
+    i = lines.index("designation:\n")
+    frame, camera, pixel = (ln.strip() for ln in lines[i + 1 : i + 4])
+    u, v = (float(x) for x in pixel.split("[", 1)[1].rstrip("]").split(","))
+    targets = [
+        f"- {{id: rock, {frame}, {camera}, pixel: [{u}, {v}]}}\n",
+        f"- {{id: soil, {frame}, {camera}, pixel: [{u + 9.0}, {v + 7.0}]}}\n",
+    ]
+    text = "".join([*lines[:i], "designation:\n", *targets, *lines[i + 4 :]])
+    (tr / "traverse.yaml").write_text(text.replace("version: 1", "version: 2"))
+    check_traverse(tr)  # a valid traverse
+    with open_checked(tr) as t:
+        assert t.problems == [
+            "traverse.yaml: designation: 2 targets; run tracks only the first ('rock'), not 'soil'"
+        ]
