@@ -292,10 +292,11 @@ def table(
         f"Test family **{label}** ({len(names)} traverses: {names[0]} .. {names[-1]}), "
         f"simulator preset `{_traverses.TEST_PRESET}`; "
         + (
-            "the headline family."
-            if headline
-            else "**not a headline figure** (a smaller family or other image size: a check "
-            "of the bench's machinery)."
+            "a headline family (at least 20 traverses at 1024 px)."
+            if headline and len(names) >= 20
+            else "**not a headline figure** ("
+            + ("other image size" if not headline else f"only {len(names)} traverses, under 20")
+            + ")."
         ),
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores "
         f"(shared; load average {load[0]:.1f} at the start, {load[1]:.1f} at the end), one "
@@ -314,7 +315,7 @@ def table(
     if unmade:
         said = "; ".join(f"{n}: {why}" for n, why in sorted(unmade.items()))
         lines.append(
-            f"**{len(unmade)} traverses could not be simulated** and are not in the figures "
+            f"**{len(unmade)} of the family could not be simulated** and are not in the figures "
             f"({said})."
         )
     if tuning:
@@ -496,7 +497,7 @@ def main(argv: list[str] | None = None) -> int:
     methods = [m for m in args.methods.split(",") if m]
     names = _traverses.test_family(args.test_offset, args.n, size=args.size)
     tuning = [n for n in args.tuning.split(",") if n] if args.with_tuning else []
-    headline = args.n >= 20 and args.size == 1024
+    headline = args.size == 1024  # and at least 20 traverses made (see table)
     label = f"t{args.test_offset}" + ("" if args.size == 1024 else f"-{args.size}px")
     t0, load0 = time.perf_counter(), _load()
     ctx = get_context("spawn")  # forked workers inherit the parent's threads and locks

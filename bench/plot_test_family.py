@@ -95,7 +95,7 @@ def plot(doc: dict[str, Any], dest: Path) -> None:
         ax.invert_xaxis()  # the rover comes closer from left to right
         ax.grid(True, which="both", alpha=0.3)
     n = len({j["traverse"] for j in jobs})
-    note = "" if doc.get("headline") else " (NOT the headline family: a machinery check)"
+    note = "" if doc.get("headline") and n >= 20 else " (NOT a headline figure)"
     axes[0].legend(loc="upper left")
     fig.suptitle(
         f"Test family {doc.get('label')}: {n} traverses at {doc.get('size')} px{note}; "
