@@ -24,6 +24,13 @@ later image. Otherwise the prediction is reported as ``"fallback"`` with reason
 ``"handoff_image+<why>"`` (``ncc_below_threshold``, ``ncc_ambiguous``, ``no_stereo_partner``,
 ``all_invalid_disparity``, ``empty_overlap``, ``template_without_data``,
 ``target_not_in_synthetic``, ...) and the start is tried again at the next image.
+
+Without mast stereo (the 3D target's mast camera has no partner: a one-camera designation) the
+start is the geometric handoff's (:func:`geometric_start`, reason ``"handoff_geometric"``): the
+3D target is re-located from the last tracked image of that camera with its range map
+(:func:`relocated_target`); that range map is rendered and matched in place of the mast stereo
+(reason ``"handoff_image_range_map"``, :func:`range_map_points`), else the target's bare
+projection starts the tracker, checked in 3D by the body pair (:func:`geometric_start`).
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from rovertrack.calib.base import FloatArray
 from rovertrack.tracking.result import TrackResult
 
 if TYPE_CHECKING:
@@ -45,10 +53,22 @@ if TYPE_CHECKING:
     from rovertrack.tracking.run_state import Runner
     from rovertrack.tracking.tracker import TrackerLike
 
-__all__ = ["START_REASON", "mast_cloud", "start_body_tracker"]
+__all__ = [
+    "GEOMETRIC_REASON",
+    "RANGE_MAP_REASON",
+    "START_REASON",
+    "geometric_start",
+    "mast_cloud",
+    "range_map_points",
+    "relocated_target",
+    "start_body_tracker",
+]
 
 #: Reason of a body tracker's start (first note of the result's reason).
 START_REASON = "handoff_image"
+#: Reasons of a start without mast stereo: the mast range map rendered, the bare projection.
+RANGE_MAP_REASON = "handoff_image_range_map"
+GEOMETRIC_REASON = "handoff_geometric"
 
 # Mast clouds per run, keyed by (frame, camera) of the mast capture: one SGBM per handoff.
 _CLOUDS: weakref.WeakKeyDictionary[Any, dict[tuple[int, str], tuple[Any, str]]] = (
@@ -98,11 +118,14 @@ def start_body_tracker(
     ``image`` is ``cap``'s image when the caller has read it already.
     """
     from rovertrack.geometry import apply, invert
-    from rovertrack.handoff.core import image_handoff, move_points
+    from rovertrack.handoff.core import move_points
     from rovertrack.handoff.geometric import with_calibration
+    from rovertrack.tracking.run_state import partner
     from rovertrack.tracking.tracker import search_window
 
     assert run.target is not None
+    if partner(run.tr, run.target.capture.camera) is None:
+        return geometric_start(run, tracker, cap, method, image=image)
     t0 = time.perf_counter()
     p = run.params
     pred = run.predict(cap)
@@ -159,30 +182,56 @@ def start_body_tracker(
     if not np.all(np.isfinite(X_src)):
         X_src = apply(invert(src.T_world_from_rover_est), run.target.point_world)
     pts = move_points(T_now_from_src, cloud.points[cloud.valid])
+    res = _render_and_match(
+        run, cap, pred, image, pts, cloud.intensities[cloud.valid], apply(T_now_from_src, X_src),
+        half, hp, base, timings, START_REASON,
+    )  # fmt: skip
+    return _finish(run, tracker, cap, pred, res, image, t0)
+
+
+def _render_and_match(
+    run: Runner,
+    cap: Capture,
+    pred: Any,
+    image: NDArray[Any],
+    points: NDArray[Any],
+    intensities: NDArray[Any],
+    target_now: NDArray[Any],
+    half: tuple[float, float],
+    hp: HandoffParams,
+    base: dict[str, Any],
+    timings: dict[str, float],
+    prefix: str,
+) -> TrackResult:
+    """The image handoff's match of a source cloud (in ``cap``'s rover frame) into ``cap``:
+    ``"tracked"`` with reason ``prefix`` for a refined match, else a ``"fallback"`` (the NCC
+    pixel, ``prefix+ncc_only:WHY``; the prediction, ``prefix+WHY``). Not yet 3D-checked."""
+    from rovertrack.handoff.core import image_handoff
+
     ih = image_handoff(
-        pts,
-        cloud.intensities[cloud.valid],
+        points,
+        intensities,
         run.tr.camera_model(cap, "rover"),
         image,
-        apply(T_now_from_src, X_src),
+        target_now,
         pred.pixel,
         half,
-        body_mask=np.asarray(image) < p.saturation,
+        body_mask=np.asarray(image) < run.params.saturation,
         params=hp.match,
     )
     m = ih.match
     timings.update({"handoff_render": ih.timings_ms["render"], "ncc": ih.timings_ms["match"]})
     if m.status == "ok":
-        status, pixel, reason = "tracked", np.asarray(m.pixel), START_REASON
+        status, pixel, reason = "tracked", np.asarray(m.pixel), prefix
     elif m.ok:
         # NCC only (its refinement failed): an unrefined answer, as the tracker's own
         # fallbacks; it neither starts the tracker nor moves the 3D target.
         status, pixel = "fallback", np.asarray(m.pixel)
-        reason = f"{START_REASON}+ncc_only:{m.reason}"
+        reason = f"{prefix}+ncc_only:{m.reason}"
     else:
         status, pixel = "fallback", np.asarray(pred.pixel)
-        reason = f"{START_REASON}+{m.reason}"
-    res = TrackResult.create(
+        reason = f"{prefix}+{m.reason}"
+    return TrackResult.create(
         status=status,  # type: ignore[arg-type]
         reason=reason,
         pixel=pixel,
@@ -191,6 +240,163 @@ def start_body_tracker(
         ncc_score=m.ncc_score,
         lk_zncc=m.lk_zncc,
         template_half_px=float(hp.match.ncc_template_half_px),
+        timings_ms=timings,
+        **base,
+    )
+
+
+def relocated_target(run: Runner) -> str:
+    """Move the 3D target to the last tracked answer of its partnerless camera, in 3D.
+
+    A one-camera run's 3D target stays where it was designated (its camera has no 3D check);
+    at the handoff it is located again from the last ``"tracked"`` image of that camera
+    (``run.last_tracked``) with that capture's range map
+    (:func:`~rovertrack.pointing.one_camera.designate_one_camera`, with the joints'
+    uncertainty), much closer to the rock than the designation. That answer is unverified: a
+    wrong track moves the target with it. Returns the note for the start's reason
+    (``"target_from_range_map"``, ``""`` when it stays: no later answer or no range map there).
+    """
+    from rovertrack.tracking.run_designation import designate
+    from rovertrack.tracking.run_state import Target
+
+    assert run.target is not None
+    src = run.target.capture
+    last = run.last_tracked.get(src.camera)
+    if last is None or last[0].frame <= src.frame:
+        return ""
+    cap, pixel = last
+    if cap.depth is None:
+        return ""
+    from rovertrack.datasets.schema import RangeSpec
+    from rovertrack.pointing.one_camera import DEFAULT_DEPTH_SIGMA_M
+
+    image = run.tr.image(cap)
+    d = designate(run, cap, pixel, image, RangeSpec("depth", DEFAULT_DEPTH_SIGMA_M))
+    if d is None or not d.ok:
+        return ""
+    run.target = Target(
+        np.asarray(d.point_world, dtype=np.float64),
+        np.asarray(d.cov_world, dtype=np.float64),
+        cap.pose_cov_est,
+        cap,
+        np.asarray(pixel, dtype=np.float64),
+    )
+    return "target_from_range_map"
+
+
+def range_map_points(run: Runner, params: HandoffParams) -> tuple[FloatArray, FloatArray] | None:
+    """The source cloud of the image handoff from the range map of the 3D target's capture.
+
+    Every pixel within ``params.stereo.roi_half_px`` of ``run.target.pixel`` placed along its
+    ray (the capture's model in the rover frame) at its range; returns the points (N, 3),
+    metres in that capture's rover frame, and the image's intensities (N,), or None when the
+    capture has no range map or no pixel there has a range.
+    """
+    assert run.target is not None
+    src = run.target.capture
+    if src.depth is None:
+        return None
+    D = run.tr.depth(src)
+    if D is None:
+        return None
+    image = np.asarray(run.tr.image(src), dtype=np.float64)
+    model = run.tr.camera_model(src, "rover")
+    h, w = D.shape
+    half = params.stereo.roi_half_px or max(h, w)
+    u, v = (round(float(x)) for x in run.target.pixel)
+    vv, uu = np.mgrid[
+        max(v - half, 0) : min(v + half + 1, h), max(u - half, 0) : min(u + half + 1, w)
+    ]
+    r = np.asarray(D, dtype=np.float64)[vv, uu].ravel()
+    o, d = model.unproject(np.stack([uu.ravel(), vv.ravel()], axis=1).astype(np.float64))
+    pts = np.asarray(o) + r[:, None] * np.asarray(d)
+    ok = np.isfinite(r) & (r > 0) & np.all(np.isfinite(pts), axis=1)
+    if not ok.any():
+        return None
+    return pts[ok], image[vv, uu].ravel()[ok]
+
+
+def geometric_start(
+    run: Runner,
+    tracker: TrackerLike,
+    cap: Capture,
+    method: str,
+    *,
+    image: NDArray[Any] | None = None,
+) -> tuple[TrackResult, bool]:
+    """Start a body-camera tracker without mast stereo: rendered from a range map, else the
+    geometric handoff.
+
+    The 3D target is re-located first (:func:`relocated_target`) and predicted in ``cap``
+    (search window widened by the extrinsic's uncertainty, as the image handoff's). When its
+    capture has a range map, that map is rendered into ``cap`` and matched as the mast stereo
+    would be (:func:`range_map_points`; reason ``"handoff_image_range_map"``); a match that
+    is refined and passes the 3D check starts the tracker. Otherwise the tracker's first
+    template is cut at the projection itself (reason ``"handoff_geometric"``, with
+    ``range_map_handoff_failed:WHY`` when the rendering was tried), checked in 3D with the
+    body pair first (:meth:`Runner.check`: a failure is a ``"fallback"``, tried again at the
+    next image; a pass moves the 3D target to the body pair's point). That pixel carries the
+    projection's error (the mast head's pointing, the range map's, the body extrinsic's:
+    10-45 px on the small simulated traverse), and so does every later answer.
+
+    Returns
+    -------
+    (TrackResult, bool)
+        The start's result and whether the tracker started.
+    """
+    from rovertrack.geometry import apply, invert
+    from rovertrack.handoff.geometric import with_calibration
+    from rovertrack.tracking.run_state import join_notes
+    from rovertrack.tracking.tracker import search_window
+
+    assert run.target is not None
+    t0 = time.perf_counter()
+    note = relocated_target(run)
+    pred = run.predict(cap)
+    hp = _params(run, cap)
+    wide = with_calibration(
+        pred, run.tr.rig, cap.camera, run.target.point_world, cap.T_world_from_rover_est,
+        sigma_rad=hp.extrinsic_sigma_rad, sigma_m=hp.extrinsic_sigma_m,
+    )  # fmt: skip
+    timings = {"predict": 1e3 * (time.perf_counter() - t0)}
+    half = search_window(wide, run.params)
+    base: dict[str, Any] = {
+        "frame": cap.frame,
+        "camera": cap.camera,
+        "method": method,
+        "predicted_pixel": pred.pixel,
+        "predicted_cov": pred.cov_px,
+        "search_half_size": half,
+    }
+    if pred.status != "ok":
+        res = TrackResult.create(status="lost", reason="not_visible", timings_ms=timings, **base)
+        return res, False
+    image = run.tr.image(cap) if image is None else image
+    failed = ""
+    t = time.perf_counter()
+    got = range_map_points(run, hp)
+    timings["handoff_range_map"] = 1e3 * (time.perf_counter() - t)
+    if got is not None:
+        src = run.target.capture
+        T_now_from_src = invert(cap.T_world_from_rover_est) @ src.T_world_from_rover_est
+        X_now = apply(invert(cap.T_world_from_rover_est), run.target.point_world)
+        res = _render_and_match(
+            run, cap, pred, image, apply(T_now_from_src, got[0]), got[1], X_now, half, hp,
+            base, dict(timings), RANGE_MAP_REASON,
+        )  # fmt: skip
+        res = dataclasses.replace(res, reason=join_notes(res.reason, note))
+        out, started = _finish(run, tracker, cap, pred, res, image, t0)
+        if started:
+            return out, True
+        why = out.reason.removeprefix(RANGE_MAP_REASON).lstrip("+").split("+")[0]
+        failed = f"range_map_handoff_failed:{why or out.status}"
+        timings = {k: v for k, v in out.timings_ms.items() if k != "total"}
+    pixel = np.asarray(pred.pixel, dtype=np.float64)
+    res = TrackResult.create(
+        status="tracked",
+        reason=join_notes(GEOMETRIC_REASON, note, failed),
+        pixel=pixel,
+        warp=np.hstack([np.eye(2), pixel[:, None]]),
         timings_ms=timings,
         **base,
     )

@@ -229,13 +229,16 @@ def checks_skipped(traverse: Traverse, range_source: RangeSpec | None = None) ->
         why = f"no stereo partner for {cam}"
         out += [
             f"3d_check: {why} (its answers are not verified; the 3D target stays where "
-            "it was designated)",
+            "it was designated until the body cameras' handoff re-locates it)",
             f"relief_rerun: {why}",
             f"relief_correction: {why}",
         ]
         body = [left for left, _ in rig.stereo_pairs.values() if left in rig.body_cameras]
         if cam in rig.mast_cameras and body:
-            out.append(f"handoff_image: {why} (no mast stereo to render into {body})")
+            out.append(
+                f"handoff_image: {why} (no mast stereo to render into {body}: the mast range "
+                "map is rendered where its capture has one, else the geometric handoff is used)"
+            )
     if not rig.mast:
         out.append(
             f"mast_pointing: the rover has no pointable mast (tracked in the body cameras "

@@ -2,7 +2,8 @@
 
 Until a start is verified every image of the camera is a start attempt
 (:func:`~rovertrack.tracking.handoff_start.start_body_tracker`: the mast's dense stereo
-rendered into the body image and matched there); after it, each image is predicted from the
+rendered into the body image and matched there; without mast stereo its range map, else the
+geometric handoff); after it, each image is predicted from the
 estimated rover motion, tracked and checked with the body pair
 (:func:`~rovertrack.tracking.run_state.update_image`).
 """

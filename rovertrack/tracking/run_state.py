@@ -130,6 +130,9 @@ class Runner:
         self.tr, self.params, self.check_3d = tr, params, check_3d
         self.joint_cov = np.eye(2) * joint_sigma_rad**2
         self.target: Target | None = None
+        # Each camera's last "tracked" answer (after its 3D check, if any): where a one-camera
+        # run's handoff re-locates the target (handoff_start.relocated_target).
+        self.last_tracked: dict[str, tuple[Capture, FloatArray]] = {}
         self._stereo: dict[tuple[int, str], StereoInputs | None] = {}
         # Each stereo pair keeps its own geometry as the head and the rover move: its
         # rectification is found once and moved (calib.stereo.RectificationCache).
@@ -398,6 +401,8 @@ def update_image(
     assert target_before is not None  # set at the designation, before any later image
     if res.ok:
         res = run.check(res, cap, pred, getattr(tracker, "reject_last", None), image)
+    if res.status == "tracked":
+        run.last_tracked[cap.camera] = (cap, np.asarray(res.pixel, dtype=np.float64))
     warp = extra.get("expected_warp")
     return Update(res, pred, model, rng, scale, warp, target_before, lk_tracked, t_pred)
 

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -233,3 +234,80 @@ def test_run_of_a_rover_without_a_mast_reports_no_handoff(no_mast: Path, tmp_pat
     assert metrics["tracked"] == 3 and metrics["handoff_err_px"] is None
     assert metrics["checks_skipped"][0].startswith("mast_pointing: the rover has no")
     assert metrics["median_err_px"] < 1.0
+
+
+def _pixel_error(tr: Traverse, r: Any) -> float:
+    truth = tr.capture(r.frame, r.camera).target_pixel_true
+    assert truth is not None
+    return float(np.hypot(*(r.pixel - truth)))
+
+
+def test_body_cameras_start_from_the_mast_range_map_without_mast_stereo(mono: Path) -> None:
+    from rovertrack.tracking import handoff_start
+
+    tr = open_traverse(mono)
+    skipped = [s for s in checks_skipped(tr) if s.startswith("handoff_image:")]
+    assert len(skipped) == 1 and "geometric handoff" in skipped[0]
+    results = track_traverse(tr)
+    body = [r for r in results if r.camera == "hazcam_front_left"]
+    assert len(body) == 3
+    first = body[0]
+    assert first.reason.split("+") == [handoff_start.RANGE_MAP_REASON, "target_from_range_map"]
+    # The projection of the re-located target is 14 px off; the rendered range map is not.
+    truth = tr.capture(first.frame, first.camera).target_pixel_true
+    assert truth is not None
+    assert float(np.hypot(*(first.predicted_pixel - truth))) > 5.0  # px
+    for r in body:
+        assert r.status == "tracked", (r.frame, r.reason)
+        assert _pixel_error(tr, r) < 1.5  # px (measured 0.2-0.4)
+        assert r.check_3d_m < 0.05  # verified with the body pair, metres
+
+
+def test_the_geometric_handoff_when_the_range_map_does_not_match(
+    mono: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from rovertrack.tracking import handoff_start
+
+    real = handoff_start._render_and_match
+
+    def unmatched(*args: Any) -> Any:
+        res = real(*args)
+        reason = f"{handoff_start.RANGE_MAP_REASON}+ncc_below_threshold"
+        return dataclasses.replace(res, status="fallback", reason=reason)
+
+    monkeypatch.setattr(handoff_start, "_render_and_match", unmatched)
+    tr = open_traverse(mono)
+    results = track_traverse(tr)
+    first = next(r for r in results if r.camera == "hazcam_front_left")
+    assert first.status == "tracked"
+    assert first.reason.split("+") == [
+        handoff_start.GEOMETRIC_REASON,
+        "target_from_range_map",
+        "range_map_handoff_failed:ncc_below_threshold",
+    ]
+    # The template is cut at the projection of the target re-located at the last tracked mast
+    # image (frame 3, 1.9 m away): much nearer the truth than the designated point's (35 px).
+    np.testing.assert_allclose(first.pixel, first.predicted_pixel)
+    assert 5.0 < _pixel_error(tr, first) < 25.0  # px (measured 14.1)
+    assert first.check_3d_m < 0.3  # the body pair's point there, within the target's sigma
+
+
+def test_without_a_range_map_the_body_tracker_starts_at_the_projection(
+    mono: Path, tmp_path: Path
+) -> None:
+    from rovertrack.tracking import handoff_start
+
+    tr = open_traverse(cut_traverse(mono, tmp_path / "nodepth", drop_depth=True))
+    truth = true_surface_point(open_traverse(mono), 0, "mast_left")
+    origin = tr.camera_model(tr.capture(0, "mast_left"), "world").unproject(
+        np.asarray(tr.designation.pixel)  # type: ignore[union-attr]
+    )[0]
+    spec = RangeSpec("stated", 0.3, range_m=float(np.linalg.norm(truth - origin)))
+    results = track_traverse(tr, range_source=spec)
+    first = next(r for r in results if r.camera == "hazcam_front_left")
+    # Nothing to re-locate the target with: the designated point's projection, checked by the
+    # body pair (its point lies within the stated range's 0.3 m of the target).
+    assert (first.status, first.reason) == ("tracked", handoff_start.GEOMETRIC_REASON)
+    np.testing.assert_allclose(first.pixel, first.predicted_pixel)
+    assert first.check_3d_m < 0.5  # metres
+    assert np.isfinite(first.point_world).all()
