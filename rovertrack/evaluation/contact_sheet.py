@@ -4,11 +4,8 @@ The marker is green where the target is visible, orange where it is occluded; im
 outside the field of view carry no marker. Each thumbnail is labelled with its frame, stop, stage
 and camera.
 
-Display only (:func:`display_stretch`): each image is stretched linearly between its 0.5th and
-99.5th percentiles (finite pixels), then brightened by a gamma that puts its median at mid-grey
-(gamma between 0.4 and 1; never darkened). A flight product fills a fraction of its bit depth
-(the MSL Navcam NRB product holds 35..793 of 4095, median 133, with a few bright arm highlights),
-so a linear stretch alone leaves most of the scene in the darkest quarter.
+Each image is shown through :func:`~rovertrack.evaluation.display.display_stretch` (a percentile
+stretch, then a gamma to a mid-grey median), so a dim 12-bit flight product fills the range.
 """
 
 from __future__ import annotations
@@ -19,16 +16,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["contact_sheet", "display_stretch", "select_captures"]
+from rovertrack.evaluation.display import display_stretch
+
+__all__ = ["contact_sheet", "display_stretch", "select_captures"]  # the stretch re-exported
 
 _GREEN = (60, 220, 60)  # BGR
 _ORANGE = (0, 150, 255)
 _WHITE = (255, 255, 255)
-
-#: Percentiles of an image mapped to black and white.
-STRETCH_PERCENTILES = (0.5, 99.5)
-#: Bounds of the gamma that puts the stretched median at mid-grey (< 1 brightens).
-GAMMA_RANGE = (0.4, 1.0)
 
 
 def select_captures(captures: Sequence[Any], left_cameras: set[str], max_images: int) -> list[Any]:
@@ -41,34 +35,6 @@ def select_captures(captures: Sequence[Any], left_cameras: set[str], max_images:
         idx = np.unique(np.linspace(0, len(approach) - 1, min(room, len(approach))).round())
         keep += [approach[int(i)] for i in idx]
     return sorted(keep, key=lambda c: (c.frame, c.camera))[:max_images]
-
-
-def display_stretch(image: NDArray[Any]) -> NDArray[np.uint8]:
-    """A grey image as uint8 for display: percentile stretch, then a gamma to a mid-grey median.
-
-    Parameters
-    ----------
-    image : (H, W) array_like of numbers
-        Any range (a traverse image in [0, 1], raw 12-bit counts...); NaN pixels become black.
-
-    Returns
-    -------
-    (H, W) ndarray of uint8
-        The :data:`STRETCH_PERCENTILES` of the finite pixels at 0 and 255, the median at 128
-        when a gamma in :data:`GAMMA_RANGE` can put it there. A constant image is all black.
-    """
-    img = np.asarray(image, dtype=np.float64)
-    finite = img[np.isfinite(img)]
-    if finite.size == 0:
-        return np.zeros(img.shape, dtype=np.uint8)
-    lo, hi = np.percentile(finite, STRETCH_PERCENTILES)
-    if not hi > lo:
-        return np.zeros(img.shape, dtype=np.uint8)
-    with np.errstate(invalid="ignore"):
-        x = np.clip((np.nan_to_num(img, nan=float(lo)) - lo) / (hi - lo), 0.0, 1.0)
-    median = float(np.clip((np.median(finite) - lo) / (hi - lo), 1e-6, 1.0 - 1e-6))
-    gamma = float(np.clip(np.log(0.5) / np.log(median), *GAMMA_RANGE))
-    return np.asarray(np.round(255.0 * x**gamma), dtype=np.uint8)
 
 
 def _thumb(image: NDArray[Any], size: int) -> NDArray[np.uint8]:

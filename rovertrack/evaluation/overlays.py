@@ -1,7 +1,9 @@
 """One overlay per image: what the tracker was told, what it found, and the truth.
 
-:func:`draw_overlay` draws on the image (stretched between its 1st and 99.5th percentiles for
-display; the 12-bit data would look black or washed out otherwise), from one ``frames.csv`` row
+:func:`draw_overlay` draws on the image (shown through
+:func:`~rovertrack.evaluation.display.display_stretch`, the contact sheet's: a percentile
+stretch and a gamma to a mid-grey median, so a dim 12-bit product is not black), from one
+``frames.csv`` row
 (:mod:`rovertrack.results.frames`):
 
 * yellow: the predicted pixel (a cross), the search window around it (the tracker's
@@ -28,7 +30,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["STATUS_COLOURS", "draw_overlay", "stretch"]
+from rovertrack.evaluation.display import display_stretch
+
+__all__ = ["STATUS_COLOURS", "draw_overlay"]
 
 _YELLOW, _MAGENTA, _GREEN = (0, 220, 255), (255, 0, 255), (60, 220, 60)  # BGR
 _CYAN, _ORANGE, _RED, _WHITE = (255, 220, 0), (0, 150, 255), (60, 60, 255), (255, 255, 255)
@@ -41,23 +45,6 @@ STATUS_COLOURS: dict[str, tuple[int, int, int]] = {
 }
 _SHIFT = 4  # cv2 drawing with sub-pixel coordinates: 4 fractional bits
 _N95 = math.sqrt(-2.0 * math.log(0.05))  # Mahalanobis radius of the 95 % ellipse in 2D
-
-
-def stretch(image: NDArray[Any]) -> NDArray[np.uint8]:
-    """A grey image scaled to uint8 between its 1st and 99.5th percentiles (finite pixels).
-
-    Examples
-    --------
-    >>> stretch(np.linspace(0.0, 0.1, 100).reshape(10, 10)).max()
-    np.uint8(255)
-    """
-    img = np.asarray(image, dtype=np.float32)
-    finite = img[np.isfinite(img)]
-    if finite.size == 0:
-        return np.zeros(img.shape, dtype=np.uint8)
-    lo, hi = np.percentile(finite, [1.0, 99.5])
-    out = (np.nan_to_num(img, nan=float(lo)) - lo) / max(float(hi - lo), 1e-6) * 255.0
-    return np.clip(out, 0, 255).astype(np.uint8)
 
 
 def _fixed(uv: NDArray[np.float64], s: int) -> tuple[int, int]:
@@ -103,7 +90,7 @@ def draw_overlay(
         h, w = shape if shape is not None else (512, 512)
         grey = np.full((h, w), 40, dtype=np.uint8)
     else:
-        grey = stretch(image)
+        grey = display_stretch(image)
         h, w = grey.shape
     s = max(1, min_size_px // max(h, w))
     if s > 1:

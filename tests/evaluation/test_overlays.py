@@ -7,7 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from rovertrack.evaluation.overlays import draw_overlay, stretch
+from rovertrack.evaluation.display import display_stretch
+from rovertrack.evaluation.overlays import draw_overlay
 
 YELLOW, GREEN, CYAN = (0, 220, 255), (60, 220, 60), (255, 220, 0)
 
@@ -70,4 +71,26 @@ def test_small_images_are_enlarged_and_missing_ones_get_a_placeholder() -> None:
 
 def test_stretch_ignores_non_finite_pixels() -> None:
     a = np.array([[0.0, 0.5], [1.0, np.nan]])
-    assert stretch(a).dtype == np.uint8 and stretch(np.full((3, 3), np.nan)).max() == 0
+    row = _row(u_pred=0.0, v_pred=0.0, u=0.0, v=0.0, u_true=1.0, v_true=1.0)
+    img = draw_overlay(a, row, min_size_px=2)  # not enlarged, annotations over everything
+    assert img.shape == (2, 2, 3) and img.dtype == np.uint8
+    assert display_stretch(np.full((3, 3), np.nan)).max() == 0
+
+
+def test_a_dim_12_bit_image_is_drawn_with_the_full_range() -> None:
+    # Counts like the MSL Navcam product (35..793 of 4095, median ~130, a few highlights), in
+    # [0, 1] as Traverse.image gives them.
+    rng = np.random.default_rng(3)
+    counts = np.clip(35.0 + rng.gamma(2.0, 50.0, size=(600, 640)), 35, 793)
+    counts.flat[::500] = 793.0
+    image = counts / 4095.0
+    out = draw_overlay(image, _row())
+    assert out.shape == (600, 640, 3)  # 512 // 640 = 0: not enlarged
+    # Away from the annotations (around u 300-330, v 200-260) and the captions the picture is
+    # the shared display stretch itself: the full range, the median at mid-grey.
+    patch = out[300:450, 400:620]
+    assert np.all(patch[..., 0] == patch[..., 1]) and np.all(patch[..., 1] == patch[..., 2])
+    np.testing.assert_array_equal(patch[..., 0], display_stretch(image)[300:450, 400:620])
+    grey = patch[..., 0]
+    assert grey.min() <= 2 and grey.max() >= 253
+    assert abs(float(np.median(grey)) - 128.0) <= 8.0
