@@ -16,6 +16,11 @@ from rovertrack import __version__
 
 # name -> (module, attribute, one-line help). Help text lives here so --help imports nothing.
 _COMMANDS: dict[str, tuple[str, str, str]] = {
+    "approach": (
+        "rovertrack.cli.approach",
+        "approach",
+        "Closed loop in the simulator: rovertrack drives to the target and places the arm.",
+    ),
     "calib": ("rovertrack.cli.calib", "calib", "Inspect, convert and use camera models."),
     "contact-sheet": (
         "rovertrack.cli.evaluation",

@@ -12,10 +12,10 @@ command exactly (:func:`rovertrack.sim.motion.pose_on_ground`) while the estimat
 the odometry drift of the scenario (``scenario.drift_fraction``, ...).
 
 Output, in a folder: ``traverse/`` (:class:`~rovertrack.datasets.TraverseWriter`; stages
-panorama, approach, handoff, base_placement) and ``closed_loop.json``: the placement error (the tool tip of the IK
-solution, carried into the world by the TRUE pose, against the true target, cm), stops, drive
-distance and time, the failure reason (``""``, ``lost_track``, ``no_safe_arc``,
-``out_of_reach``, ...), and per stop the decisions and their compute time.
+panorama, approach, handoff, base_placement) and ``closed_loop.json``: the placement error
+(the IK solution's tool tip, carried into the world by the TRUE pose, against the true
+target, cm), stops, drive distance and time, the failure reason (``""``, ``lost_track``,
+``no_safe_arc``, ``out_of_reach``, ...), and per stop the decisions and their compute time.
 """
 
 from __future__ import annotations
@@ -40,7 +40,14 @@ from rovertrack.sim.rover import HAZ_CAMERAS, MAST_CAMERAS
 from rovertrack.sim.scenario import _Onboard, _Run
 from rovertrack.sim.scene import POINTED_CAMERA, SimulationError, choose_target, target_truth
 
-__all__ = ["LOOP_JSON", "TRAVERSE_DIR", "LoopResult", "approach", "loop_params"]
+__all__ = [
+    "LOOP_JSON",
+    "TRAVERSE_DIR",
+    "LoopResult",
+    "approach",
+    "default_tracker_params",
+    "loop_params",
+]
 
 #: The files of an approach's output folder: the traverse and the loop's figures.
 TRAVERSE_DIR = "traverse"
@@ -188,6 +195,19 @@ def loop_params(cfg: SimConfig, overrides: dict[str, Any] | None = None) -> Loop
         raise ConfigError(str(err)) from err
 
 
+def default_tracker_params(cfg: SimConfig) -> Any:
+    """The onboard tracker's parameters for ``cfg``'s images: the tracker's defaults (made for
+    1024 px images) from 512 px wide up; below, the small templates its documentation gives
+    for coarse images (4-6 px LK templates at one level, a 12 px NCC template at level 0)."""
+    from rovertrack.tracking.params import TrackerParams
+
+    if min(cfg.rover.mast_width_px, cfg.rover.haz_width_px) >= 512:
+        return TrackerParams()
+    return TrackerParams(
+        ncc_template_half_px=12, ncc_level=0, lk_template_half_px=(4, 6), lk_levels=1
+    )
+
+
 def approach(
     cfg: SimConfig,
     out: str | Path,
@@ -210,7 +230,7 @@ def approach(
     params : LoopParams, optional
         The onboard system's settings (default :func:`loop_params`).
     tracker_params : TrackerParams, optional
-        The onboard tracker's.
+        The onboard tracker's (default :func:`default_tracker_params`).
     max_stops : int, optional
         Approach stops before the loop gives up (``too_many_stops``); default
         ``3 * target_range_m / step_m + 5``.
@@ -236,7 +256,8 @@ def approach(
         (out / LOOP_JSON).unlink(missing_ok=True)
     sim = _Sim(cfg, out / TRAVERSE_DIR, overwrite)
     run, scene = sim.run, sim.run.scene
-    onboard = Onboard(run.rig, MAST_CAMERAS, HAZ_CAMERAS, prm, tracker_params)
+    trk = tracker_params or default_tracker_params(cfg)
+    onboard = Onboard(run.rig, MAST_CAMERAS, HAZ_CAMERAS, prm, trk)
     limit = max_stops or int(3 * sc.target_range_m / sc.step_m) + 5
     stops: list[dict[str, Any]] = []
     failure, drive_m, drive_s = "", 0.0, 0.0
@@ -376,8 +397,8 @@ def approach(
             images, truth = sim.capture(HAZ_CAMERAS, k, "base_placement", T_true, est, target, None)
             step = onboard.track(images, HAZ_CAMERAS, None, est.T_est, est.cov)
             stops.append({"stop": k, "stage": "base_placement", "track": step.status,
-                          "track_reason": step.reason, "pixel": step.pixel, "predicted": step.predicted,
-                          "true_pixel": truth[HAZ_CAMERAS[0]][0],
+                          "track_reason": step.reason, "pixel": step.pixel,
+                          "predicted": step.predicted, "true_pixel": truth[HAZ_CAMERAS[0]][0],
                           "true_visibility": truth[HAZ_CAMERAS[0]][1],
                           "compute_ms": step.ms})  # fmt: skip
             say(f"stop {k} (base_placement): moved {dist:.2f} m; {step.status} {step.reason}")
@@ -416,6 +437,7 @@ def approach(
             "arm": "plan_base_placement without a move: IK to the hazard stereo's target",
         },
         "params": asdict(prm),
+        "tracker_params": asdict(trk),
         "seed": cfg.seed,
         "preset": cfg.name,
         "seconds": seconds,
