@@ -253,9 +253,14 @@ def relocated_target(run: Runner) -> str:
     (``run.last_tracked``) with that capture's range map
     (:func:`~rovertrack.pointing.one_camera.designate_one_camera`, with the joints'
     uncertainty), much closer to the rock than the designation. That answer is unverified: a
-    wrong track moves the target with it. Returns the note for the start's reason
-    (``"target_from_range_map"``, ``""`` when it stays: no later answer or no range map there).
+    wrong track moves the target with it. Returns the note for the start's reason:
+    ``"target_from_range_map"``; ``""`` when there is no later answer; when it stays for
+    another reason ``"target_not_relocated:WHY"`` (``no_range_map``, the range map's failure
+    at the pixel, ``unreadable:<the problem, naming the file>``).
     """
+    from rovertrack.datasets.schema import RangeSpec
+    from rovertrack.errors import DatasetError
+    from rovertrack.pointing.one_camera import DEFAULT_DEPTH_SIGMA_M
     from rovertrack.tracking.run_designation import designate
     from rovertrack.tracking.run_state import Target
 
@@ -266,14 +271,14 @@ def relocated_target(run: Runner) -> str:
         return ""
     cap, pixel = last
     if cap.depth is None:
-        return ""
-    from rovertrack.datasets.schema import RangeSpec
-    from rovertrack.pointing.one_camera import DEFAULT_DEPTH_SIGMA_M
-
-    image = run.tr.image(cap)
-    d = designate(run, cap, pixel, image, RangeSpec("depth", DEFAULT_DEPTH_SIGMA_M))
+        return "target_not_relocated:no_range_map"
+    try:
+        image = run.tr.image(cap)
+        d = designate(run, cap, pixel, image, RangeSpec("depth", DEFAULT_DEPTH_SIGMA_M))
+    except DatasetError as err:
+        return f"target_not_relocated:unreadable:{err}"
     if d is None or not d.ok:
-        return ""
+        return f"target_not_relocated:{'none' if d is None else d.reason}"
     run.target = Target(
         np.asarray(d.point_world, dtype=np.float64),
         np.asarray(d.cov_world, dtype=np.float64),
@@ -284,22 +289,30 @@ def relocated_target(run: Runner) -> str:
     return "target_from_range_map"
 
 
-def range_map_points(run: Runner, params: HandoffParams) -> tuple[FloatArray, FloatArray] | None:
+def range_map_points(
+    run: Runner, params: HandoffParams
+) -> tuple[FloatArray, FloatArray] | str | None:
     """The source cloud of the image handoff from the range map of the 3D target's capture.
 
     Every pixel within ``params.stereo.roi_half_px`` of ``run.target.pixel`` placed along its
     ray (the capture's model in the rover frame) at its range; returns the points (N, 3),
-    metres in that capture's rover frame, and the image's intensities (N,), or None when the
-    capture has no range map or no pixel there has a range.
+    metres in that capture's rover frame, and the image's intensities (N,); None when the
+    capture has no range map; the problem (``"no_range"``, ``"unreadable:<the problem, naming
+    the file>"``) when its range map cannot be rendered.
     """
+    from rovertrack.errors import DatasetError
+
     assert run.target is not None
     src = run.target.capture
     if src.depth is None:
         return None
-    D = run.tr.depth(src)
+    try:
+        D = run.tr.depth(src)
+        image = np.asarray(run.tr.image(src), dtype=np.float64)
+    except DatasetError as err:
+        return f"unreadable:{err}"
     if D is None:
         return None
-    image = np.asarray(run.tr.image(src), dtype=np.float64)
     model = run.tr.camera_model(src, "rover")
     h, w = D.shape
     half = params.stereo.roi_half_px or max(h, w)
@@ -312,7 +325,7 @@ def range_map_points(run: Runner, params: HandoffParams) -> tuple[FloatArray, Fl
     pts = np.asarray(o) + r[:, None] * np.asarray(d)
     ok = np.isfinite(r) & (r > 0) & np.all(np.isfinite(pts), axis=1)
     if not ok.any():
-        return None
+        return "no_range"
     return pts[ok], image[vv, uu].ravel()[ok]
 
 
@@ -376,7 +389,9 @@ def geometric_start(
     t = time.perf_counter()
     got = range_map_points(run, hp)
     timings["handoff_range_map"] = 1e3 * (time.perf_counter() - t)
-    if got is not None:
+    if isinstance(got, str):
+        failed = f"range_map_handoff_failed:{got}"
+    elif got is not None:
         src = run.target.capture
         T_now_from_src = invert(cap.T_world_from_rover_est) @ src.T_world_from_rover_est
         X_now = apply(invert(cap.T_world_from_rover_est), run.target.point_world)

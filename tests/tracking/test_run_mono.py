@@ -307,7 +307,35 @@ def test_without_a_range_map_the_body_tracker_starts_at_the_projection(
     first = next(r for r in results if r.camera == "hazcam_front_left")
     # Nothing to re-locate the target with: the designated point's projection, checked by the
     # body pair (its point lies within the stated range's 0.3 m of the target).
-    assert (first.status, first.reason) == ("tracked", handoff_start.GEOMETRIC_REASON)
+    assert first.status == "tracked"
+    assert first.reason.split("+") == [
+        handoff_start.GEOMETRIC_REASON,
+        "target_not_relocated:no_range_map",
+    ]
     np.testing.assert_allclose(first.pixel, first.predicted_pixel)
     assert first.check_3d_m < 0.5  # metres
     assert np.isfinite(first.point_world).all()
+
+
+def test_an_unreadable_range_map_at_the_handoff_is_named_and_the_run_goes_on(
+    mono: Path, tmp_path: Path
+) -> None:
+    from rovertrack.tracking import handoff_start
+
+    broken = cut_traverse(mono, tmp_path / "broken")
+    tr = open_traverse(broken)
+    last = max(
+        (r for r in track_traverse(tr) if r.camera == "mast_left" and r.status == "tracked"),
+        key=lambda r: r.frame,
+    )
+    depth = tr.capture(last.frame, "mast_left").depth
+    assert depth is not None
+    (broken / depth).write_bytes(b"not a range map")
+    results = track_traverse(open_traverse(broken))
+    first = next(r for r in results if r.camera == "hazcam_front_left")
+    notes = first.reason.split("+")
+    # The target stays at the designation, whose own range map (from 4.8 m) is tried, then
+    # the geometric handoff (measured: the render had too few points, template_without_data).
+    assert notes[0] in (handoff_start.RANGE_MAP_REASON, handoff_start.GEOMETRIC_REASON)
+    assert notes[1].startswith("target_not_relocated:unreadable:") and depth in notes[1]
+    assert len(results) == 8
