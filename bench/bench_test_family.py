@@ -315,8 +315,8 @@ def table(
     if unmade:
         said = "; ".join(f"{n}: {why}" for n, why in sorted(unmade.items()))
         lines.append(
-            f"**{len(unmade)} of the family could not be simulated** and are not in the figures "
-            f"({said})."
+            f"**Not simulated** (the simulator raised; left out of the figures, the family's "
+            f"count is of those made): {said}."
         )
     if tuning:
         lines.append(
