@@ -53,7 +53,7 @@ if TYPE_CHECKING:
     from rovertrack.tracking.fine import FineTemplate, ViewGeometry
     from rovertrack.tracking.lk import LKResult
 
-__all__ = ["Tracker", "TrackerLike", "TrackerParams", "search_window"]
+__all__ = ["Tracker", "TrackerLike", "TrackerParams", "median_answer", "search_window"]
 
 # LK statuses -> the reason a fallback carries.
 _LK_REASONS = {
@@ -64,6 +64,42 @@ _LK_REASONS = {
 }
 # Convergence threshold of the Lucas-Kanade iterations, pixels.
 _LK_EPS_PX = 0.01
+# Distances to the median closer than this are a tie (pixels): far above the rounding of
+# pixel coordinates (~1e-12 px at 4096 px), far below anything Lucas-Kanade resolves.
+_TIE_PX = 1e-9
+
+
+def median_answer(pixels: ArrayLike) -> tuple[int, FloatArray]:
+    """The per-coordinate median of the template sizes' answers and the size nearest to it.
+
+    Parameters
+    ----------
+    pixels : (n, 2) array_like
+        The ``(u, v)`` answers of the sizes that ended "ok", in increasing template size, px.
+
+    Returns
+    -------
+    index : int
+        The answer nearest to the median; of answers equally near (within ``_TIE_PX``), the
+        largest size. Two answers are always equally near their median (its midpoint), so
+        without the tie rule float rounding (1e-15 px) would pick the size, and with it the
+        reported warp and ZNCC.
+    median : (2,) ndarray of float64
+        The median, px.
+
+    Raises
+    ------
+    ShapeError
+        Unless ``pixels`` is a non-empty (n, 2) array of finite values.
+    """
+    P = np.asarray(pixels, dtype=np.float64)
+    if P.ndim != 2 or P.shape[0] == 0 or P.shape[1] != 2 or not np.all(np.isfinite(P)):
+        msg = f"pixels: expected a non-empty (n, 2) array of finite values, got shape {P.shape}"
+        raise ShapeError(msg)
+    med = np.median(P, axis=0)
+    d = np.hypot(*(P - med).T)
+    near = np.flatnonzero(d <= float(d.min()) + _TIE_PX)
+    return int(near[-1]), np.asarray(med, dtype=np.float64)
 
 
 class TrackerLike(Protocol):
@@ -375,8 +411,8 @@ class Tracker:
             W = np.array(chosen.warp, dtype=np.float64)
         else:
             pixels = np.array([np.asarray(r.warp)[:, 2] for r in good], dtype=np.float64)
-            med = np.median(pixels, axis=0)
-            chosen = good[int(np.argmin(np.hypot(*(pixels - med).T)))]
+            i, med = median_answer(pixels)
+            chosen = good[i]
             W = np.array(chosen.warp, dtype=np.float64)
             W[:, 2] = med
         W, _ = fine_stage.refine(state.fine, pyr, used, W, p, moved)

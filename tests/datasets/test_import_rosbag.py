@@ -35,7 +35,8 @@ from tests.support.rosbag_writer import (
 TRACK_COLUMNS = (
     "u_pred", "v_pred", "u", "v", "pred_cov_uu", "pred_cov_uv", "pred_cov_vv", "search_half_u",
     "search_half_v", "ncc_u", "ncc_v", "ncc_score", "template_half_px", "point_world_x_m",
-    "point_world_y_m", "point_world_z_m", "check_3d_m",
+    "point_world_y_m", "point_world_z_m", "check_3d_m", "score", "lk_zncc", "warp_00", "warp_01",
+    "warp_02", "warp_10", "warp_11", "warp_12",
 )  # fmt: skip
 EXACT_COLUMNS = ("frame", "time_ns", "stop", "stage", "camera", "status", "reason", "method")
 
@@ -80,11 +81,10 @@ def test_round_trip_gives_the_same_run(
     """The imported traverse's captures equal the reference's (poses and covariances to
     float rounding, images bit for bit) and `rovertrack run` gives the same answers.
 
-    Not compared: truth (a bag has no range maps or true target pixels), timings, and the
-    Lucas-Kanade diagnostics (score, lk_zncc, warp): at the last base-placement image the
-    tracker's verification of a low NCC peak ends at another affine warp (ZNCC 0.918 vs
-    0.954) for the same pixel (to 1e-13 px) when a hazcam's rotation differs by 2.2e-16, the
-    rounding of its quaternion round trip; every pixel, status and 3D point stays the same.
+    Not compared: truth (a bag has no range maps or true target pixels) and timings. The
+    Lucas-Kanade diagnostics (score, lk_zncc, warp) are: a hazcam rotation differs by 2.2e-16
+    (its quaternion round trip), which once chose between two equally good template sizes
+    (tests/tracking/test_stability.py).
     """
     bag, map_path = _bag(reference, tmp_path, ros)
     result = import_rosbag(tmp_path / "imported", [bag], bag_map=map_path)
