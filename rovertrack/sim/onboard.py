@@ -27,7 +27,7 @@ from rovertrack.calib.base import FloatArray
 from rovertrack.calib.rig import Rig
 from rovertrack.geometry import apply, invert
 
-__all__ = ["DriveCommand", "LoopParams", "Onboard", "TrackStep"]
+__all__ = ["DriveCommand", "LoopParams", "Onboard", "TrackStep", "decide_drive"]
 
 
 @dataclass(frozen=True)
@@ -351,7 +351,6 @@ class Onboard:
         navigation's arc on the mast pair's dense stereo, or a straight step (turn to face the
         goal, then drive) when no arc is safe; ``kind="none"`` at the goal."""
         from rovertrack.handoff.stereo import StereoParams, dense_stereo
-        from rovertrack.navigation import arc_end_pose, goal_short_of, plan_stop
 
         t0 = time.perf_counter()
         ml, mr = self._models(self.mast, joints)
@@ -367,28 +366,7 @@ class Onboard:
             pts = sc.points[keep]
         else:
             pts = np.zeros((0, 3))
-        plan = plan_stop(pts, T_est, self.target_world, standoff_m=self.p.standoff_m)
-        ch = plan.choice
-        if ch.ok:
-            x, y, yaw = arc_end_pose(plan.T_world_from_map, ch.curvature, ch.length_m)
-            T_next = T_est.copy()
-            T_next[:3, :3] = _planar(0, 0, yaw - _yaw(T_est))[:3, :3] @ T_est[:3, :3]
-            T_next[:2, 3] = [x, y]
-            dT = invert(T_est) @ T_next
-            dT = _planar(float(dT[0, 3]), float(dT[1, 3]), math.atan2(dT[1, 0], dT[0, 0]))
-            return DriveCommand("arc", "", dT, ch.curvature, ch.length_m, _ms(t0), plan.map_ms)
-        if ch.status == "at_goal":
-            return DriveCommand("none", ch.reason, np.eye(4), ms=_ms(t0), map_ms=plan.map_ms)
-        reason = ch.reason or "no_safe_arc"
-        if self.p.on_no_safe_arc == "stop":
-            return DriveCommand("none", reason, np.eye(4), ms=_ms(t0), map_ms=plan.map_ms)
-        t = self.target_rover(T_est)
-        goal = goal_short_of(t[:2], self.p.standoff_m)
-        dist = float(np.hypot(*goal))
-        heading = math.atan2(float(t[1]), float(t[0]))
-        step = min(self.p.straight_step_m, dist)
-        dT = _planar(step * math.cos(heading), step * math.sin(heading), heading)
-        return DriveCommand("straight", reason, dT, 0.0, step, _ms(t0), plan.map_ms)
+        return decide_drive(pts, T_est, self.target_world, self.p, t0)
 
     def handoff(
         self,
@@ -452,6 +430,54 @@ class Onboard:
         """Whether a base-placement plan's move is large enough to drive."""
         dx, dy, dh = (float(v) for v in plan.move)
         return math.hypot(dx, dy) >= self.p.min_move_m or abs(dh) >= math.radians(3.0)
+
+
+def decide_drive(
+    points_rover: FloatArray,
+    T_est: FloatArray,
+    target_world: FloatArray,
+    params: LoopParams,
+    t0: float | None = None,
+) -> DriveCommand:
+    """The drive from a stop's cloud: :func:`~rovertrack.navigation.plan_stop`'s arc, or,
+    when no arc is safe, a straight step of ``straight_step_m`` towards the goal (turn to
+    face it, then drive; the reason kept) or none (``on_no_safe_arc="stop"``).
+
+    Parameters
+    ----------
+    points_rover : (N, 3) ndarray, metres in the rover frame
+    T_est : (4, 4) ndarray
+        The estimated pose.
+    target_world : (3,) ndarray
+        The carried target.
+    params : LoopParams
+    t0 : float, optional
+        ``time.perf_counter()`` at the start of the decision (for ``ms``).
+    """
+    from rovertrack.navigation import arc_end_pose, goal_short_of, plan_stop
+
+    t0 = time.perf_counter() if t0 is None else t0
+    plan = plan_stop(points_rover, T_est, target_world, standoff_m=params.standoff_m)
+    ch = plan.choice
+    if ch.ok:
+        x, y, yaw = arc_end_pose(plan.T_world_from_map, ch.curvature, ch.length_m)
+        T_next = T_est.copy()
+        T_next[:3, :3] = _planar(0, 0, yaw - _yaw(T_est))[:3, :3] @ T_est[:3, :3]
+        T_next[:2, 3] = [x, y]
+        dT = invert(T_est) @ T_next
+        dT = _planar(float(dT[0, 3]), float(dT[1, 3]), math.atan2(dT[1, 0], dT[0, 0]))
+        return DriveCommand("arc", "", dT, ch.curvature, ch.length_m, _ms(t0), plan.map_ms)
+    if ch.status == "at_goal":
+        return DriveCommand("none", ch.reason, np.eye(4), ms=_ms(t0), map_ms=plan.map_ms)
+    reason = ch.reason or "no_safe_arc"
+    if params.on_no_safe_arc == "stop":
+        return DriveCommand("none", reason, np.eye(4), ms=_ms(t0), map_ms=plan.map_ms)
+    t = apply(invert(T_est), target_world)
+    goal = goal_short_of(t[:2], params.standoff_m)
+    heading = math.atan2(float(t[1]), float(t[0]))
+    step = min(params.straight_step_m, float(np.hypot(*goal)))
+    dT = _planar(step * math.cos(heading), step * math.sin(heading), heading)
+    return DriveCommand("straight", reason, dT, 0.0, step, _ms(t0), plan.map_ms)
 
 
 def _yaw(T: FloatArray) -> float:
