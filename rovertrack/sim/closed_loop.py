@@ -7,9 +7,9 @@ the TRUE pose and the TRUE joint angles (commanded + pointing error + encoder bi
 :class:`~rovertrack.sim.onboard.Onboard` only the images, the encoders' angles and the
 odometry's pose. Onboard designates (stop 0, stereo), tracks, points the mast, chooses the drive
 (an arc, a straight step when no arc is safe, or none at the goal), hands off to the hazard pair
-(geometric handoff), plans base-placement moves and the arm's pose. The simulator drives each
-command exactly (:func:`rovertrack.sim.motion.pose_on_ground`) while the estimate follows with
-the odometry drift of the scenario (``scenario.drift_fraction``, ...).
+(image handoff, geometric when it fails), plans base-placement moves and the arm's pose. The
+simulator drives each command exactly (:func:`rovertrack.sim.motion.pose_on_ground`) while the
+estimate follows with the odometry drift of the scenario (``scenario.drift_fraction``, ...).
 
 Output, in a folder: ``traverse/`` (:class:`~rovertrack.datasets.TraverseWriter`; stages
 panorama, approach, handoff, base_placement) and ``closed_loop.json``: the placement error
@@ -184,6 +184,13 @@ def loop_params(cfg: SimConfig, overrides: dict[str, Any] | None = None) -> Loop
             msg = f"--set loop.{k}: unknown key; loop keys: {', '.join(names)}"
             raise ConfigError(msg)
         default = getattr(LoopParams(), k)
+        if isinstance(default, bool):
+            text = str(v).strip().lower()
+            if text not in ("true", "false", "1", "0"):
+                msg = f"--set loop.{k}={v!r}: expected true or false"
+                raise ConfigError(msg)
+            base[k] = text in ("true", "1")
+            continue
         try:
             base[k] = type(default)(v)
         except (TypeError, ValueError) as err:
@@ -338,11 +345,12 @@ def approach(
             handed_off = True
             haz_images, _ = sim.capture(HAZ_CAMERAS, k, stage, T_true, est, target, None)
             t0 = time.perf_counter()
-            hs, hr, hz_pixel = onboard.handoff(haz_images, est.T_est, est.cov)
+            mast = (images, joints["measured"], step.pixel) if step.status == "tracked" else None
+            hs, hr, hz_pixel = onboard.handoff(haz_images, est.T_est, est.cov, mast)
             entry["handoff"] = {"status": hs, "reason": hr, "pixel": hz_pixel}
             entry["compute_ms"] += 1e3 * (time.perf_counter() - t0)
             if hs != "ok":
-                failure = f"handoff_failed:{hr}"
+                failure = hr if hr.startswith("handoff_") else f"handoff_failed:{hr}"
             images = haz_images
             break
 
@@ -431,8 +439,9 @@ def approach(
             "pointing": "exact (rovertrack.pointing.point_camera)",
             "navigation": "plan_stop on the mast pair's dense stereo; straight step when no "
             f"arc is safe (on_no_safe_arc={prm.on_no_safe_arc})",
-            "handoff": "geometric: the tracked 3D target projected into the hazard camera, "
-            "fixed by the hazard stereo",
+            "handoff": "image handoff (mast dense stereo rendered into the hazard camera and "
+            "matched) around the geometric prior, the geometric one when it fails; fixed by "
+            "the hazard stereo",
             "base_placement": "surface_from_stereo + plan_base_placement",
             "arm": "plan_base_placement without a move: IK to the hazard stereo's target",
         },

@@ -6,7 +6,7 @@ the stereo designation (:func:`rovertrack.pointing.designate`), the mast pointin
 (:func:`rovertrack.pointing.point_camera`), tracking (:class:`rovertrack.tracking.Tracker`,
 predicted by :func:`rovertrack.pointing.predict_pixel` and checked in 3D by stereo), the drive
 (:func:`rovertrack.navigation.plan_stop` on the mast pair's dense stereo, or a straight step
-when the map has no safe arc), the geometric handoff to the front hazard pair, base placement
+when the map has no safe arc), the handoff to the front hazard pair, base placement
 (:func:`rovertrack.placement.surface_from_stereo`, :func:`rovertrack.placement.base.
 plan_base_placement`) and the arm's final pose. Nothing here reads the simulator's truth: the
 methods take images, measured joint angles and the odometry's pose only, so the same code
@@ -60,9 +60,14 @@ class LoopParams:
         estimate flags ``target_disagrees`` (a track on the wrong rock) and the arm stays.
     max_surface_tilt_deg : float
         Steepest surface the tool is placed on (the placement's ``max_surface_tilt_rad``;
-        a rock face steeper than this ends the loop with ``surface_too_steep``). 60 deg, not
-        the placement's 45: the simulator's default targets are rock faces, which the hazard
-        stereo measures at 50-55 deg on the small preset's seeds 0-3.
+        a rock face steeper than this ends the loop with ``surface_too_steep``). 75 deg, not
+        the placement's 45 (made for level ground): the simulator's default targets are rock
+        faces, which the hazard stereo measures at 50-62 deg on the small preset's seeds 0-3;
+        up to 75 deg the IK's reach and joint margins decide.
+    require_image_handoff : bool
+        End the loop (``handoff_unverified``) when the image handoff failed and only the
+        geometric one (the carried target projected, unconfirmed by any image) is left: a
+        drifted mast track then puts the tool centimetres off with nothing to say so.
     """
 
     standoff_m: float = 1.0
@@ -75,7 +80,8 @@ class LoopParams:
     straight_step_m: float = 0.5
     on_no_safe_arc: str = "straight"
     max_deploy_disagree_m: float = 0.15
-    max_surface_tilt_deg: float = 60.0
+    max_surface_tilt_deg: float = 75.0
+    require_image_handoff: bool = True
 
     def __post_init__(self) -> None:
         if self.on_no_safe_arc not in ("straight", "stop"):
@@ -373,30 +379,85 @@ class Onboard:
         images: tuple[NDArray[Any], NDArray[Any]],
         T_est: FloatArray,
         cov: FloatArray,
+        mast: tuple[tuple[NDArray[Any], NDArray[Any]], dict[str, float], FloatArray] | None = None,
     ) -> tuple[str, str, FloatArray]:
-        """Geometric handoff: the carried target projected into the left hazard camera, fixed
-        by the hazard stereo there; starts the hazard tracker. Returns status, reason, pixel."""
+        """Hand the target to the left hazard camera and start its tracker.
+
+        With ``mast`` (the stop's mast images, measured joints and tracked pixel), the image
+        handoff (:func:`rovertrack.handoff.core.image_handoff`: the mast pair's dense stereo
+        around the target rendered into the hazard camera and matched, searched around the
+        geometric prior); without it, or when it fails (its reason is kept, ``+geometric``),
+        the geometric handoff (the carried target projected), refused when
+        ``require_image_handoff``. The pixel is then fixed by the hazard stereo (the 3D
+        check). Returns status, reason, pixel.
+        """
         from rovertrack.pointing import predict_pixel
         from rovertrack.tracking.tracker import Tracker
 
         pred = predict_pixel(self.rig, self.haz[0], self.target_world, T_est, None)
         if not pred.ok:
             return "failed", f"handoff_prediction_{pred.status}", pred.pixel
-        d = self._stereo_fix(images, self.haz, None, pred.pixel, T_est, cov)
+        pixel, why = np.asarray(pred.pixel, dtype=np.float64), "geometric"
+        if mast is not None:
+            got = self._image_handoff(images[0], mast, T_est, pixel)
+            if isinstance(got, str):
+                why = f"{got}+geometric"
+            else:
+                pixel, why = got, "image"
+        if why != "image" and self.p.require_image_handoff:
+            return "failed", f"handoff_unverified:{why}", pixel
+        d = self._stereo_fix(images, self.haz, None, pixel, T_est, cov)
         if not d.ok:
-            return "failed", f"handoff_stereo:{d.reason}", pred.pixel
+            return "failed", f"handoff_stereo:{d.reason}", pixel
         jump = float(np.linalg.norm(np.asarray(d.point_world) - self.target_world))
         if jump > self.p.max_target_jump_m:
-            return "failed", f"handoff_jump_{jump:.2f}m", pred.pixel
+            return "failed", f"handoff_jump_{jump:.2f}m", pixel
         self.target_world = np.asarray(d.point_world, dtype=np.float64)
         self.target_cov = np.asarray(d.cov_world, dtype=np.float64)
         self.tracker = Tracker(self.tracker_params)
-        self.tracker.start(images[0], pred.pixel)
+        self.tracker.start(images[0], pixel)
         self.camera = self.haz[0]
         self.last_range = float(d.range_m)
         self.last_model = self.rig.camera_in(self.haz[0]).transformed(T_est, frame="world")
         self.missed = 0
-        return "ok", "", np.asarray(pred.pixel, dtype=np.float64)
+        return "ok", why, pixel
+
+    def _image_handoff(
+        self,
+        haz_left: NDArray[Any],
+        mast: tuple[tuple[NDArray[Any], NDArray[Any]], dict[str, float], FloatArray],
+        T_est: FloatArray,
+        prior: FloatArray,
+    ) -> FloatArray | str:
+        """The image handoff's pixel, or why it failed."""
+        import dataclasses
+
+        from rovertrack.handoff.core import image_handoff
+        from rovertrack.handoff.result import HandoffParams
+        from rovertrack.handoff.stereo import dense_stereo
+
+        (ml_img, mr_img), joints, mast_px = mast
+        if not np.all(np.isfinite(mast_px)):
+            return "no_mast_pixel"
+        hp = HandoffParams()
+        ml, mr = self._models(self.mast, joints)
+        target = self.target_rover(T_est)
+        c = self.rig.T_from_camera(self.mast[0], joints=joints)[:3, 3]
+        z = float(np.linalg.norm(target - c))
+        lo, hi = hp.depth_interval or (0.5, 2.0)
+        sp = dataclasses.replace(hp.stereo, min_depth_m=lo * z, max_depth_m=hi * z)
+        cloud = dense_stereo(ml_img, mr_img, ml, mr, params=sp, centre=mast_px)
+        if not cloud.ok:
+            return f"mast_stereo:{cloud.reason}"
+        v = cloud.valid
+        half = (hp.combined_search_half_px, hp.combined_search_half_px)
+        got = image_handoff(
+            cloud.points[v], cloud.intensities[v], self.rig.camera_in(self.haz[0]),
+            haz_left, target, prior, half, params=hp.match,
+        )  # fmt: skip
+        if got.match.status == "failed":
+            return f"image_handoff:{got.match.reason}"
+        return np.asarray(got.match.pixel, dtype=np.float64)
 
     def plan_base(
         self,

@@ -50,8 +50,10 @@ def test_loop_places_the_tool_within_a_few_cm(placed: tuple[Path, Any, dict[str,
     assert res.status == doc["status"] == "placed", doc["failure"]
     assert doc["failure"] == ""
     # The tool tip (IK, carried by the TRUE pose) against the true target: a 256 px hazard
-    # pair resolves ~7 mm a pixel at 1.2 m, and the handoff and tracking leave a few pixels.
-    assert 0 < doc["placement_err_cm"] < 5.0
+    # pair sees ~7 mm a pixel at 1.2 m; handoff and tracking leave a pixel or two (1.4 cm).
+    assert 0 < doc["placement_err_cm"] < 3.0
+    handoff = [s["handoff"] for s in doc["per_stop"] if "handoff" in s]
+    assert handoff == [{"status": "ok", "reason": "image", "pixel": handoff[0]["pixel"]}]
     tool = np.array(doc["tool_world_m"])
     assert np.linalg.norm(tool - np.array(doc["target_world_true_m"])) * 100 == pytest.approx(
         doc["placement_err_cm"]
@@ -81,7 +83,7 @@ def test_decisions_never_read_truth(placed: tuple[Path, Any, dict[str, Any]]) ->
     out, _, rec = placed
     tr = open_traverse(out / TRAVERSE_DIR)
     est = [c.T_world_from_rover_est for c in tr.captures]
-    true = [c.T_world_from_rover_true for c in tr.captures if c.stop > 0]
+    true = [np.asarray(c.T_world_from_rover_true) for c in tr.captures if c.stop > 0]
     target = np.asarray(tr.target_world)
     poses = 0
     for name, args in rec["calls"]:
@@ -148,8 +150,11 @@ def test_loop_params_bad_values() -> None:
         loop_params(cfg, {"on_no_safe_arc": "fly"})
     with pytest.raises(ValueError, match="standoff_m"):
         LoopParams(standoff_m=-1.0)
-    p = loop_params(cfg, {"max_missed": "3"})
+    with pytest.raises(ConfigError, match="true or false"):
+        loop_params(cfg, {"require_image_handoff": "maybe"})
+    p = loop_params(cfg, {"max_missed": "3", "require_image_handoff": "false"})
     assert p.max_missed == 3 and p.standoff_m == cfg.scenario.standoff_m
+    assert p.require_image_handoff is False
 
 
 def test_point_from_arrays() -> None:
