@@ -64,6 +64,13 @@ class LoopParams:
         the placement's 45 (made for level ground): the simulator's default targets are rock
         faces, which the hazard stereo measures at 50-62 deg on the small preset's seeds 0-3;
         up to 75 deg the IK's reach and joint margins decide.
+    base_move_max_m, base_turn_max_deg : float
+        Limits of one base-placement move (forward, back and crab; turn). Short moves keep
+        the hazard camera's view of the target close enough for the tracker to follow it;
+        a longer one is driven in several, replanned after each.
+    view_margin_px : float
+        A move is allowed only where the target stays this far inside the left hazard
+        image (the tracker needs it in view after the move).
     require_image_handoff : bool
         End the loop (``handoff_unverified``) when the image handoff failed and only the
         geometric one (the carried target projected, unconfirmed by any image) is left: a
@@ -75,12 +82,15 @@ class LoopParams:
     joint_sigma_rad: float = 0.012
     max_target_jump_m: float = 0.25
     max_missed: int = 2
-    base_moves: int = 2
+    base_moves: int = 4
     min_move_m: float = 0.02
     straight_step_m: float = 0.5
     on_no_safe_arc: str = "straight"
     max_deploy_disagree_m: float = 0.15
     max_surface_tilt_deg: float = 75.0
+    base_move_max_m: float = 0.3
+    base_turn_max_deg: float = 15.0
+    view_margin_px: float = 24.0
     require_image_handoff: bool = True
 
     def __post_init__(self) -> None:
@@ -478,12 +488,28 @@ class Onboard:
         if not surf.ok:
             return surf, None
         tilt = math.radians(self.p.max_surface_tilt_deg)
-        prm = PlacementParams(max_surface_tilt_rad=tilt)
+        d, turn = self.p.base_move_max_m, math.radians(self.p.base_turn_max_deg)
+        step = min(0.1, d) if d > 0 else 0.1
+        limits = MoveLimits(d, d, d, turn, step_m=step, step_rad=min(turn, math.radians(7.5)))
         if moves_left <= 0:
-            prm = PlacementParams(limits=MoveLimits(0.0, 0.0, 0.0, 0.0), max_surface_tilt_rad=tilt)
+            limits = MoveLimits(0.0, 0.0, 0.0, 0.0)
+        prm = PlacementParams(limits=limits, max_surface_tilt_rad=tilt)
+        cam = self.rig.camera_in(self.haz[0])
+        w, h = cam.image_size
+        m = self.p.view_margin_px
+        target = np.asarray(surf.position, dtype=np.float64)
+
+        def in_view(T_now_from_moved: FloatArray) -> bool:
+            with np.errstate(invalid="ignore"):
+                uv = np.asarray(cam.project(apply(invert(T_now_from_moved), target)))
+            return bool(
+                np.all(np.isfinite(uv)) and m <= uv[0] <= w - 1 - m and m <= uv[1] <= h - 1 - m
+            )
+
         plan = plan_base_placement(
             self.arm, self.T_rover_from_arm, surf.position, surf.normal,
             surf.cov_position, surf.cov_normal, params=prm,
+            traversable=in_view if moves_left > 0 else None,
         )  # fmt: skip
         return surf, plan
 
