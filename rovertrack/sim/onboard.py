@@ -409,7 +409,7 @@ class Onboard:
             return "failed", f"handoff_prediction_{pred.status}", pred.pixel
         pixel, why = np.asarray(pred.pixel, dtype=np.float64), "geometric"
         if mast is not None:
-            got = self._image_handoff(images[0], mast, T_est, pixel)
+            got = self._image_handoff(images[0], mast, T_est)
             if isinstance(got, str):
                 why = f"{got}+geometric"
             else:
@@ -437,12 +437,14 @@ class Onboard:
         haz_left: NDArray[Any],
         mast: tuple[tuple[NDArray[Any], NDArray[Any]], dict[str, float], FloatArray],
         T_est: FloatArray,
-        prior: FloatArray,
     ) -> FloatArray | str:
-        """The image handoff's pixel, or why it failed."""
+        """The image handoff's pixel, or why it failed (as ``rovertrack handoff --method
+        image``: the target where the mast cloud's texture has it, the geometric prior's
+        window from the target's and the extrinsic's covariances)."""
         import dataclasses
 
         from rovertrack.handoff.core import image_handoff
+        from rovertrack.handoff.geometric import geometric_handoff, search_half_size
         from rovertrack.handoff.result import HandoffParams
         from rovertrack.handoff.stereo import dense_stereo
 
@@ -459,13 +461,28 @@ class Onboard:
         cloud = dense_stereo(ml_img, mr_img, ml, mr, params=sp, centre=mast_px)
         if not cloud.ok:
             return f"mast_stereo:{cloud.reason}"
+        X, why = cloud.target_point(mast_px)  # the target where the cloud's texture has it
+        if why == "target_disparity_inconsistent":
+            return f"image_handoff:{why}"
+        if np.all(np.isfinite(X)):
+            target = np.asarray(X, dtype=np.float64)
+        prior_pred = geometric_handoff(
+            self.rig, self.haz[0], apply(T_est, target), T_est, target_cov=self.target_cov,
+            extrinsic_sigma_rad=hp.extrinsic_sigma_rad, extrinsic_sigma_m=hp.extrinsic_sigma_m,
+        )  # fmt: skip
+        if not prior_pred.ok:
+            return f"image_handoff:prior_{prior_pred.status}"
+        half = search_half_size(
+            prior_pred, n_sigma=hp.n_sigma, min_px=hp.min_search_half_px,
+            max_px=hp.max_search_half_px,
+        )  # fmt: skip
         v = cloud.valid
-        half = (hp.combined_search_half_px, hp.combined_search_half_px)
         got = image_handoff(
             cloud.points[v], cloud.intensities[v], self.rig.camera_in(self.haz[0]),
-            haz_left, target, prior, half, params=hp.match,
+            haz_left, target, np.asarray(prior_pred.pixel), half,
+            body_mask=np.asarray(haz_left) < hp.saturation, params=hp.match,
         )  # fmt: skip
-        if got.match.status == "failed":
+        if not got.match.ok:
             return f"image_handoff:{got.match.reason}"
         return np.asarray(got.match.pixel, dtype=np.float64)
 

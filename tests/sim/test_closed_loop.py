@@ -50,7 +50,7 @@ def test_loop_places_the_tool_within_a_few_cm(placed: tuple[Path, Any, dict[str,
     assert res.status == doc["status"] == "placed", doc["failure"]
     assert doc["failure"] == ""
     # The tool tip (IK, carried by the TRUE pose) against the true target: a 256 px hazard
-    # pair sees ~7 mm a pixel at 1.2 m; handoff and tracking leave a pixel or two (1.4 cm).
+    # pair sees ~7 mm a pixel at 1.2 m; its stereo range noise there is 2-3 cm (0.6 cm here).
     assert 0 < doc["placement_err_cm"] < 3.0
     handoff = [s["handoff"] for s in doc["per_stop"] if "handoff" in s]
     assert handoff == [{"status": "ok", "reason": "image", "pixel": handoff[0]["pixel"]}]
@@ -104,9 +104,9 @@ def test_decisions_never_read_truth(placed: tuple[Path, Any, dict[str, Any]]) ->
 
 
 def test_unreachable_target_is_flagged(tmp_path: Path) -> None:
-    """Stopping 1.5 m short with no base move (the arm reaches 1.03 m from its base, 0.4 m
+    """Stopping 1.4 m short with no base move (the arm reaches 1.03 m from its base, 0.4 m
     ahead of the rover's origin): out of reach, nothing placed."""
-    cfg = load_config("small", seed=0, overrides=["scenario.standoff_m=1.5"])
+    cfg = load_config("small", seed=0, overrides=["scenario.standoff_m=1.4"])
     res = approach(cfg, tmp_path / "far", params=loop_params(cfg, {"base_moves": "0"}))
     doc = json.loads((tmp_path / "far" / LOOP_JSON).read_text())
     assert res.status == doc["status"] == "failed"
@@ -136,7 +136,7 @@ def test_cli_runs_and_reports_failures(tmp_path: Path) -> None:
     far = runner.invoke(
         cli,
         ["approach", str(tmp_path / "far"), "--preset", "small", "-q",
-         "--set", "scenario.standoff_m=1.5", "--set", "loop.base_moves=0"],
+         "--set", "scenario.standoff_m=1.4", "--set", "loop.base_moves=0"],
     )  # fmt: skip
     assert far.exit_code == 1, far.output
     assert "FAILED (out_of_reach)" in far.output
