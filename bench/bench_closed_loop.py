@@ -6,13 +6,14 @@ rovertrack decides) into ``out/bench/closed_loop/<preset>-<seed>/`` and reads it
 the true target, cm), the stops, the drive, the failure reason and the per-stop compute time
 (rovertrack's decisions only: designation, tracking, pointing, dense stereo + map + arcs,
 handoff, surface + base placement; one thread). The loop's own defaults (small-image tracker
-parameters, the 75 deg surface limit, refusing an unverified handoff) were chosen looking at
-small seeds 0-5: the default seeds here start at 200, away from them.
+parameters, the 75 deg surface limit, refusing an unverified handoff, the short base moves)
+were chosen looking at small seeds 0-9 and demo seed 200: the default seeds here are small
+200-219.
 
 Usage::
 
     .venv/bin/python bench/bench_closed_loop.py [--preset small] [--seeds 200 201 ...]
-        [--n 12] [--jobs 1] [--output docs/benchmarks.md]
+        [--n 20] [--jobs 1] [--output docs/benchmarks.md]
 """
 
 from __future__ import annotations
@@ -103,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="small")
     ap.add_argument("--seeds", type=int, nargs="+", default=None)
-    ap.add_argument("--n", type=int, default=12, help="seeds 200 .. 200 + n - 1 (no --seeds)")
+    ap.add_argument("--n", type=int, default=20, help="seeds 200 .. 200 + n - 1 (no --seeds)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--output", type=Path, default=None)
     args = ap.parse_args(argv)
@@ -121,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         args.output,
         SECTION,
         title="Closed loop (rovertrack approach)",
-        command=".venv/bin/python bench/bench_closed_loop.py --preset small --n 12 "
+        command=".venv/bin/python bench/bench_closed_loop.py --preset small --n 20 "
         "--output docs/benchmarks.md",
     )
     return 0

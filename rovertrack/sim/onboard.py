@@ -67,7 +67,8 @@ class LoopParams:
     base_move_max_m, base_turn_max_deg : float
         Limits of one base-placement move (forward, back and crab; turn). Short moves keep
         the hazard camera's view of the target close enough for the tracker to follow it;
-        a longer one is driven in several, replanned after each.
+        a longer one is driven in several, replanned after each (0.2 m and 5 deg: chosen on
+        small seeds 0-9 and demo seed 200, where 0.3 m and 15 deg lost the track).
     view_margin_px : float
         A move is allowed only where the target stays this far inside the left hazard
         image (the tracker needs it in view after the move).
@@ -88,8 +89,8 @@ class LoopParams:
     on_no_safe_arc: str = "straight"
     max_deploy_disagree_m: float = 0.15
     max_surface_tilt_deg: float = 75.0
-    base_move_max_m: float = 0.3
-    base_turn_max_deg: float = 15.0
+    base_move_max_m: float = 0.2
+    base_turn_max_deg: float = 5.0
     view_margin_px: float = 24.0
     require_image_handoff: bool = True
 
