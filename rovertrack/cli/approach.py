@@ -42,12 +42,12 @@ def approach(
     commands (pointing, drive arcs, handoff, base placement, the arm), with the scenario's
     odometry drift and pointing errors. OUT gets traverse/ (every offline command reads it)
     and closed_loop.json (placement error in cm, stops, drive, failure reason, per-stop
-    compute times). Exit status 1 when the loop ends with a flagged failure.
+    compute times); `rovertrack validate OUT/traverse` checks it. Exit status 1 when the
+    loop ends with a flagged failure.
 
     \b
     Example:
       rovertrack approach out/loop7 --preset small --seed 7 --set loop.max_missed=3
-      rovertrack validate out/loop7/traverse
     """
     from rovertrack.errors import ConfigError
     from rovertrack.sim.closed_loop import approach as run
