@@ -76,6 +76,13 @@ class LoopParams:
         End the loop (``handoff_unverified``) when the image handoff failed and only the
         geometric one (the carried target projected, unconfirmed by any image) is left: a
         drifted mast track then puts the tool centimetres off with nothing to say so.
+    pointing : {"exact", "naive"}
+        The mast pointing: :func:`~rovertrack.pointing.point_camera`, or the baseline
+        :func:`~rovertrack.pointing.point_camera_naive` (aim the head as if the camera sat on
+        the axes).
+    handoff : {"image", "geometric"}
+        The handoff: the image one (geometric when it fails), or the geometric one alone
+        (the baseline; ``require_image_handoff`` is then not applied).
     """
 
     standoff_m: float = 1.0
@@ -93,8 +100,16 @@ class LoopParams:
     base_turn_max_deg: float = 5.0
     view_margin_px: float = 24.0
     require_image_handoff: bool = True
+    pointing: str = "exact"
+    handoff: str = "image"
 
     def __post_init__(self) -> None:
+        if self.pointing not in ("exact", "naive"):
+            msg = f"loop.pointing: expected exact or naive, got {self.pointing!r}"
+            raise ValueError(msg)
+        if self.handoff not in ("image", "geometric"):
+            msg = f"loop.handoff: expected image or geometric, got {self.handoff!r}"
+            raise ValueError(msg)
         if self.on_no_safe_arc not in ("straight", "stop"):
             msg = f"loop.on_no_safe_arc: expected straight or stop, got {self.on_no_safe_arc!r}"
             raise ValueError(msg)
@@ -276,9 +291,10 @@ class Onboard:
     def point(self, T_est: FloatArray) -> tuple[dict[str, float] | None, str]:
         """Exact pointing of the left mast camera at the carried target: commanded joints, or
         None with the reason; past a joint limit, the in-front solution clamped into it."""
-        from rovertrack.pointing import point_camera
+        from rovertrack.pointing import point_camera, point_camera_naive
 
-        res = point_camera(self.rig, self.mast[0], self.target_rover(T_est))
+        solve = point_camera if self.p.pointing == "exact" else point_camera_naive
+        res = solve(self.rig, self.mast[0], self.target_rover(T_est))
         if res.status == "ok":
             return res.joints(), ""
         names = (self.rig.pan_joint, self.rig.tilt_joint)
@@ -409,13 +425,13 @@ class Onboard:
         if not pred.ok:
             return "failed", f"handoff_prediction_{pred.status}", pred.pixel
         pixel, why = np.asarray(pred.pixel, dtype=np.float64), "geometric"
-        if mast is not None:
+        if mast is not None and self.p.handoff == "image":
             got = self._image_handoff(images[0], mast, T_est)
             if isinstance(got, str):
                 why = f"{got}+geometric"
             else:
                 pixel, why = got, "image"
-        if why != "image" and self.p.require_image_handoff:
+        if why != "image" and self.p.require_image_handoff and self.p.handoff == "image":
             return "failed", f"handoff_unverified:{why}", pixel
         d = self._stereo_fix(images, self.haz, None, pixel, T_est, cov)
         if not d.ok:

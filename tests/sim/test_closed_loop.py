@@ -148,6 +148,10 @@ def test_loop_params_bad_values() -> None:
         loop_params(cfg, {"max_missed": "two"})
     with pytest.raises(ConfigError, match="on_no_safe_arc"):
         loop_params(cfg, {"on_no_safe_arc": "fly"})
+    with pytest.raises(ConfigError, match="exact or naive"):
+        loop_params(cfg, {"pointing": "lazy"})
+    with pytest.raises(ConfigError, match="image or geometric"):
+        loop_params(cfg, {"handoff": "psychic"})
     with pytest.raises(ValueError, match="standoff_m"):
         LoopParams(standoff_m=-1.0)
     with pytest.raises(ConfigError, match="true or false"):
