@@ -354,6 +354,9 @@ def approach(
             images = haz_images
             break
 
+    if not handed_off and not failure:  # near already at the panorama: no handoff stop
+        failure = "no_handoff:target_within_handoff_range_at_start"
+
     # Base placement: plan, move, image the hazard pair, track; then the arm.
     result: dict[str, Any] = {}
     tool_world = np.full(3, np.nan)
