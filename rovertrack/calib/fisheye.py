@@ -26,7 +26,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from rovertrack.calib.base import CameraModel, FloatArray
 from rovertrack.calib.cahv import check_image_size, rigid_parts
-from rovertrack.calib.pinhole import PinholeModel, _boundary, _check_pose, _finite_float
+from rovertrack.calib.pinhole import (
+    PinholeModel,
+    _boundary,
+    _check_pose,
+    _finite_float,
+    edge_scale,
+)
 from rovertrack.errors import CalibrationError
 
 __all__ = ["FisheyeModel"]
@@ -327,42 +333,7 @@ class FisheyeModel(CameraModel):
 
     def _inside_scale(self, w: int, h: int) -> float:
         """Smallest scale whose ``w x h`` centred pinhole image edge projects inside this one."""
-        b = _boundary(w, h)
-        bx = (b[:, 0] - (w - 1) / 2.0) / self.fx
-        by = (b[:, 1] - (h - 1) / 2.0) / self.fy
-
-        def inside(lam: FloatArray) -> BoolArray:
-            pc = np.stack([lam * bx, lam * by, np.ones_like(lam)], axis=1)
-            uv = self._project_cam(pc)[0]
-            with np.errstate(invalid="ignore"):
-                res: BoolArray = (
-                    (uv[:, 0] >= 0.0)
-                    & (uv[:, 0] <= self.width - 1.0)
-                    & (uv[:, 1] >= 0.0)
-                    & (uv[:, 1] <= self.height - 1.0)
-                )
-            return res
-
-        axis = self._project_cam(np.array([[0.0, 0.0, 1.0]]))[0][0]
-        if not (0.0 <= axis[0] <= self.width - 1.0 and 0.0 <= axis[1] <= self.height - 1.0):
-            msg = "linearized: the optical axis does not project inside the image"
-            raise CalibrationError(msg)
-        lo, hi = np.zeros(bx.size), np.ones(bx.size)
-        for _ in range(80):
-            out = ~inside(hi)
-            if out.all():
-                break
-            lo = np.where(out, lo, hi)
-            hi = np.where(out, hi, 2.0 * hi)
-        else:
-            msg = "linearized: the image has no edge in some direction"
-            raise CalibrationError(msg)
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            ok = inside(mid)
-            lo = np.where(ok, mid, lo)
-            hi = np.where(ok, hi, mid)
-        return float(np.max(1.0 / lo))
+        return edge_scale(self, w, h)
 
     def parameters(self) -> dict[str, Any]:
         """fx, fy, cx, cy, skew, k1..k4, the pose and the image size."""

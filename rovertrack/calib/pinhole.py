@@ -563,44 +563,7 @@ class PinholeModel(CameraModel):
 
     def _inside_scale(self, w: int, h: int) -> float:
         """Smallest scale whose ``w x h`` centred image edge projects inside this image."""
-        b = _boundary(w, h)
-        # Rays of the new image's edge at scale 1: x = (u - cx') / fx, y = (v - cy') / fy.
-        bx = (b[:, 0] - (w - 1) / 2.0) / self.fx
-        by = (b[:, 1] - (h - 1) / 2.0) / self.fy
-
-        def inside(lam: FloatArray) -> BoolArray:
-            pc = np.stack([lam * bx, lam * by, np.ones_like(lam)], axis=1)
-            uv = self._project_cam(pc)[0]
-            with np.errstate(invalid="ignore"):
-                res: BoolArray = (
-                    (uv[:, 0] >= 0.0)
-                    & (uv[:, 0] <= self.width - 1.0)
-                    & (uv[:, 1] >= 0.0)
-                    & (uv[:, 1] <= self.height - 1.0)
-                )
-            return res
-
-        axis = self._project_cam(np.array([[0.0, 0.0, 1.0]]))[0][0]
-        if not (0.0 <= axis[0] <= self.width - 1.0 and 0.0 <= axis[1] <= self.height - 1.0):
-            msg = "linearized: the optical axis does not project inside the image"
-            raise CalibrationError(msg)
-        lo = np.zeros(bx.size)
-        hi = np.ones(bx.size)
-        for _ in range(80):
-            out = ~inside(hi)
-            if out.all():
-                break
-            lo = np.where(out, lo, hi)
-            hi = np.where(out, hi, 2.0 * hi)
-        else:
-            msg = "linearized: the image has no edge in some direction"
-            raise CalibrationError(msg)
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            ok = inside(mid)
-            lo = np.where(ok, mid, lo)
-            hi = np.where(ok, hi, mid)
-        return float(np.max(1.0 / lo))
+        return edge_scale(self, w, h)
 
     def parameters(self) -> dict[str, Any]:
         """fx, fy, cx, cy, skew, the distortion as given, the pose and the image size."""
@@ -630,3 +593,49 @@ def _boundary(width: int, height: int) -> FloatArray:
             np.stack([np.full_like(v, right), v], axis=1),
         ]
     )
+
+
+def edge_scale(model: Any, w: int, h: int) -> float:
+    """Smallest scale whose ``w x h`` centred pinhole image edge projects inside ``model``.
+
+    ``model`` is a pinhole-like camera (``fx``, ``fy``, ``width``, ``height`` and
+    ``_project_cam``): the edge's rays at a scale are bracketed by doubling, then bisected.
+    """
+    b = _boundary(w, h)
+    # Rays of the new image's edge at scale 1: x = (u - cx') / fx, y = (v - cy') / fy.
+    bx = (b[:, 0] - (w - 1) / 2.0) / model.fx
+    by = (b[:, 1] - (h - 1) / 2.0) / model.fy
+
+    def inside(lam: FloatArray) -> BoolArray:
+        pc = np.stack([lam * bx, lam * by, np.ones_like(lam)], axis=1)
+        uv = model._project_cam(pc)[0]
+        with np.errstate(invalid="ignore"):
+            res: BoolArray = (
+                (uv[:, 0] >= 0.0)
+                & (uv[:, 0] <= model.width - 1.0)
+                & (uv[:, 1] >= 0.0)
+                & (uv[:, 1] <= model.height - 1.0)
+            )
+        return res
+
+    axis = model._project_cam(np.array([[0.0, 0.0, 1.0]]))[0][0]
+    if not (0.0 <= axis[0] <= model.width - 1.0 and 0.0 <= axis[1] <= model.height - 1.0):
+        msg = "linearized: the optical axis does not project inside the image"
+        raise CalibrationError(msg)
+    lo = np.zeros(bx.size)
+    hi = np.ones(bx.size)
+    for _ in range(80):
+        out = ~inside(hi)
+        if out.all():
+            break
+        lo = np.where(out, lo, hi)
+        hi = np.where(out, hi, 2.0 * hi)
+    else:
+        msg = "linearized: the image has no edge in some direction"
+        raise CalibrationError(msg)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        ok = inside(mid)
+        lo = np.where(ok, mid, lo)
+        hi = np.where(ok, hi, mid)
+    return float(np.max(1.0 / lo))
