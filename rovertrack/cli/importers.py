@@ -2,11 +2,54 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TypeVar
 
 import click
 
 _EXISTING = click.Path(exists=True, dir_okay=False, path_type=Path)
+F = TypeVar("F", bound=Callable[..., Any])
+_NAME = click.option("--name", default=None, help="Traverse name (default: OUT's folder name).")
+_DESCRIPTION = click.option("--description", default=None, help="Free text for the manifest.")
+_OVERWRITE = click.option("--overwrite", is_flag=True, help="Replace an existing traverse at OUT.")
+
+
+def _designate(help_text: str = "The designated target pixel (u = column, v = row).") -> Any:
+    return click.option(
+        "--designate", nargs=4, type=(int, str, float, float), default=None,
+        metavar="FRAME CAMERA U V", help=help_text,
+    )  # fmt: skip
+
+
+def _product_options(time_help: str) -> Callable[[F], F]:
+    """The options every product importer (pds3, m2020) takes, in their --help order."""
+    options = [
+        _NAME,
+        click.option(
+            "--rover", "rover", type=_EXISTING, default=None,
+            help="YAML file with a 'rover' section (manifest layout); default: a nominal rig "
+            "built from the first product of each camera.",
+        ),
+        click.option("--stage", default="approach", show_default=True,
+                     help="Stage of every capture."),
+        click.option("--time-source", type=click.Choice(["start_time", "sclk"]),
+                     default="start_time", show_default=True, help=time_help),
+        click.option(
+            "--pair-tolerance-s", type=float, default=0.5, show_default=True,
+            help="Largest time difference (s) between the images of one frame (a stereo pair).",
+        ),
+        _designate(),
+        _DESCRIPTION,
+        _OVERWRITE,
+    ]  # fmt: skip
+
+    def apply(f: F) -> F:
+        for option in reversed(options):
+            f = option(f)
+        return f
+
+    return apply
 
 
 @click.group(name="import")
@@ -22,40 +65,7 @@ def import_group() -> None:
 @import_group.command()
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
 @click.argument("products", metavar="PRODUCT...", nargs=-1, required=True, type=_EXISTING)
-@click.option("--name", default=None, help="Traverse name (default: OUT's folder name).")
-@click.option(
-    "--rover",
-    "rover",
-    type=_EXISTING,
-    default=None,
-    help="YAML file with a 'rover' section (manifest layout); default: a nominal rig built "
-    "from the first product of each camera.",
-)
-@click.option("--stage", default="approach", show_default=True, help="Stage of every capture.")
-@click.option(
-    "--time-source",
-    type=click.Choice(["start_time", "sclk"]),
-    default="start_time",
-    show_default=True,
-    help="START_TIME (UTC) or SPACECRAFT_CLOCK_START_COUNT as time_ns.",
-)
-@click.option(
-    "--pair-tolerance-s",
-    type=float,
-    default=0.5,
-    show_default=True,
-    help="Largest time difference (s) between the images of one frame (a stereo pair).",
-)
-@click.option(
-    "--designate",
-    nargs=4,
-    type=(int, str, float, float),
-    default=None,
-    metavar="FRAME CAMERA U V",
-    help="The designated target pixel (u = column, v = row).",
-)
-@click.option("--description", default=None, help="Free text for the manifest.")
-@click.option("--overwrite", is_flag=True, help="Replace an existing traverse at OUT.")
+@_product_options("START_TIME (UTC) or SPACECRAFT_CLOCK_START_COUNT as time_ns.")
 def pds3(
     out: Path,
     products: tuple[Path, ...],
@@ -109,40 +119,7 @@ def pds3(
     help="CSV site,drive,x_m,y_m,z_m,qw,qx,qy,qz: the rover pose of each (site, drive) in "
     "the world (the raw metadata has no attitude; docs/dataset-format.md).",
 )
-@click.option("--name", default=None, help="Traverse name (default: OUT's folder name).")
-@click.option(
-    "--rover",
-    "rover",
-    type=_EXISTING,
-    default=None,
-    help="YAML file with a 'rover' section (manifest layout); default: a nominal rig built "
-    "from the first product of each camera.",
-)
-@click.option("--stage", default="approach", show_default=True, help="Stage of every capture.")
-@click.option(
-    "--time-source",
-    type=click.Choice(["start_time", "sclk"]),
-    default="start_time",
-    show_default=True,
-    help="date_taken_utc / start_date_time (UTC) or the spacecraft clock as time_ns.",
-)
-@click.option(
-    "--pair-tolerance-s",
-    type=float,
-    default=0.5,
-    show_default=True,
-    help="Largest time difference (s) between the images of one frame (a stereo pair).",
-)
-@click.option(
-    "--designate",
-    nargs=4,
-    type=(int, str, float, float),
-    default=None,
-    metavar="FRAME CAMERA U V",
-    help="The designated target pixel (u = column, v = row).",
-)
-@click.option("--description", default=None, help="Free text for the manifest.")
-@click.option("--overwrite", is_flag=True, help="Replace an existing traverse at OUT.")
+@_product_options("date_taken_utc / start_date_time (UTC) or the spacecraft clock as time_ns.")
 def m2020(
     out: Path,
     products: tuple[Path, ...],
@@ -197,20 +174,13 @@ def m2020(
                 type=click.Path(exists=True, path_type=Path))  # fmt: skip
 @click.option("--map", "map_file", type=_EXISTING, required=True,
               help="MAP.yaml: topics, frames and joints (docs/dataset-format.md).")  # fmt: skip
-@click.option("--name", default=None, help="Traverse name (default: OUT's folder name).")
-@click.option(
-    "--designate",
-    nargs=4,
-    type=(int, str, float, float),
-    default=None,
-    metavar="FRAME CAMERA U V",
-    help="The designated target pixel (u = column, v = row); overrides the map's.",
-)
-@click.option("--description", default=None, help="Free text for the manifest.")
+@_NAME
+@_designate("The designated target pixel (u = column, v = row); overrides the map's.")
+@_DESCRIPTION
 @click.option("--skip-bad", is_flag=True,
               help="Leave bad messages out (listed, with the frames they affect) instead of "
               "refusing the bags.")  # fmt: skip
-@click.option("--overwrite", is_flag=True, help="Replace an existing traverse at OUT.")
+@_OVERWRITE
 def rosbag(
     out: Path,
     bags: tuple[Path, ...],
