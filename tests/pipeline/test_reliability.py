@@ -9,11 +9,6 @@ import io
 import json
 import os
 import shutil
-import signal
-import subprocess
-import sys
-import textwrap
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -30,7 +25,7 @@ from rovertrack.pipeline.batch import run_batch
 from rovertrack.pipeline.outdir import partial_path
 from rovertrack.pipeline.traverse_run import run_traverse
 from rovertrack.results.frames import read_frames, timing_columns
-from tests.pipeline.conftest import copy_traverse
+from tests.pipeline.conftest import copy_traverse, kill_after_overlays
 
 Rows = list[dict[str, str]]
 
@@ -298,22 +293,7 @@ def test_a_killed_rerun_leaves_the_complete_output_then_resume_finishes(
     shutil.copytree(reference, out)
     before = _files(out)
     part = partial_path(out)
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
-    proc = subprocess.Popen(
-        [sys.executable, "-c", textwrap.dedent(_KILLED_RERUN), str(small_traverse), str(out)],
-        env=env,
-    )
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and proc.poll() is None:
-            if len(list((part / "overlays").glob("*.png"))) >= 3:
-                break
-            time.sleep(0.05)
-        assert proc.poll() is None, "the run ended before it could be killed"
-        proc.send_signal(signal.SIGKILL)
-    finally:
-        proc.wait(timeout=30)
-    pngs = list((part / "overlays").glob("*.png"))
+    pngs = kill_after_overlays(_KILLED_RERUN, [str(small_traverse), str(out)], part, 3)
     assert _files(out) == before  # the complete run, untouched
     res = run_traverse(small_traverse, out, resume=True)
     # The last PNG's state.json record may not be written when the kill falls between them.

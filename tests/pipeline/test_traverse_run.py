@@ -4,12 +4,6 @@ and a real SIGKILL), atomic outputs, and a missing / corrupt image in mid-traver
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
-import textwrap
-import time
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +14,7 @@ import pytest
 from rovertrack.pipeline.outdir import partial_path
 from rovertrack.pipeline.traverse_run import run_traverse
 from rovertrack.results.frames import FRAME_COLUMNS, read_frames, timing_columns
-from tests.pipeline.conftest import copy_traverse
+from tests.pipeline.conftest import copy_traverse, kill_after_overlays
 
 VOLATILE = ("runtime_s", "provenance", "timing")
 
@@ -145,26 +139,11 @@ def test_a_killed_run_leaves_only_complete_files(
 ) -> None:
     out = tmp_path / "small"
     part = partial_path(out)  # where the run streams until it is complete
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
-    proc = subprocess.Popen(
-        [sys.executable, "-c", textwrap.dedent(_KILLED_RUN), str(small_traverse), str(out)],
-        env=env,
-    )
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and proc.poll() is None:
-            if len(list((part / "overlays").glob("*.png"))) >= 3:
-                break
-            time.sleep(0.05)
-        assert proc.poll() is None, "the run ended before it could be killed"
-        proc.send_signal(signal.SIGKILL)
-    finally:
-        proc.wait(timeout=30)
+    pngs = kill_after_overlays(_KILLED_RUN, [str(small_traverse), str(out)], part, 3)
     # Every file that looks complete is: frames.csv parses to whole rows, PNGs decode.
     rows = read_frames(part)
     assert 3 <= len(rows) < 8 and not out.exists()
     assert all(len(r) == len(FRAME_COLUMNS) for r in rows)
-    pngs = list((part / "overlays").glob("*.png"))
     for p in pngs:
         assert cv2.imread(str(p)) is not None, p
     json.loads((part / "state.json").read_text())
