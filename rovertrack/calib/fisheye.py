@@ -26,13 +26,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from rovertrack.calib.base import CameraModel, FloatArray
 from rovertrack.calib.cahv import check_image_size, rigid_parts
-from rovertrack.calib.pinhole import (
-    PinholeModel,
-    _boundary,
-    _check_pose,
-    _finite_float,
-    edge_scale,
-)
+from rovertrack.calib.image_edge import edge_pixels, edge_scale
+from rovertrack.calib.pinhole import PinholeModel, _check_pose, _finite_float
 from rovertrack.errors import CalibrationError
 
 __all__ = ["FisheyeModel"]
@@ -313,7 +308,7 @@ class FisheyeModel(CameraModel):
             raise CalibrationError(msg)
         hw, hh = (w - 1) / 2.0, (h - 1) / 2.0
         if fov == "all":
-            d = self._unproject_cam(_boundary(self.width, self.height))
+            d = self._unproject_cam(edge_pixels(self.width, self.height))
             with np.errstate(all="ignore"):
                 if not np.all(d[:, 2] > 1e-9):
                     msg = (

@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from rovertrack.calib.base import CameraModel, FloatArray
 from rovertrack.calib.cahv import CAHV, check_image_size, rigid_parts
+from rovertrack.calib.image_edge import edge_pixels, edge_scale
 from rovertrack.errors import CalibrationError, ShapeError
 from rovertrack.geometry.se3 import check_T
 
@@ -540,7 +541,7 @@ class PinholeModel(CameraModel):
         if unchanged and not self.has_distortion and not self.skew:
             return self
         if fov == "all":
-            x, y = self._unproject_cam(_boundary(self.width, self.height))
+            x, y = self._unproject_cam(edge_pixels(self.width, self.height))
             if not np.any(np.isfinite(x)):
                 msg = "linearized: no pixel of the image edge is inside the model's domain"
                 raise CalibrationError(msg)
@@ -578,64 +579,3 @@ class PinholeModel(CameraModel):
             "width": self.width,
             "height": self.height,
         }
-
-
-def _boundary(width: int, height: int) -> FloatArray:
-    """Every pixel centre on the edge of a ``width x height`` image, (N, 2)."""
-    u = np.arange(width, dtype=np.float64)
-    v = np.arange(height, dtype=np.float64)
-    right, bottom = width - 1.0, height - 1.0
-    return np.concatenate(
-        [
-            np.stack([u, np.zeros_like(u)], axis=1),
-            np.stack([u, np.full_like(u, bottom)], axis=1),
-            np.stack([np.zeros_like(v), v], axis=1),
-            np.stack([np.full_like(v, right), v], axis=1),
-        ]
-    )
-
-
-def edge_scale(model: Any, w: int, h: int) -> float:
-    """Smallest scale whose ``w x h`` centred pinhole image edge projects inside ``model``.
-
-    ``model`` is a pinhole-like camera (``fx``, ``fy``, ``width``, ``height`` and
-    ``_project_cam``): the edge's rays at a scale are bracketed by doubling, then bisected.
-    """
-    b = _boundary(w, h)
-    # Rays of the new image's edge at scale 1: x = (u - cx') / fx, y = (v - cy') / fy.
-    bx = (b[:, 0] - (w - 1) / 2.0) / model.fx
-    by = (b[:, 1] - (h - 1) / 2.0) / model.fy
-
-    def inside(lam: FloatArray) -> BoolArray:
-        pc = np.stack([lam * bx, lam * by, np.ones_like(lam)], axis=1)
-        uv = model._project_cam(pc)[0]
-        with np.errstate(invalid="ignore"):
-            res: BoolArray = (
-                (uv[:, 0] >= 0.0)
-                & (uv[:, 0] <= model.width - 1.0)
-                & (uv[:, 1] >= 0.0)
-                & (uv[:, 1] <= model.height - 1.0)
-            )
-        return res
-
-    axis = model._project_cam(np.array([[0.0, 0.0, 1.0]]))[0][0]
-    if not (0.0 <= axis[0] <= model.width - 1.0 and 0.0 <= axis[1] <= model.height - 1.0):
-        msg = "linearized: the optical axis does not project inside the image"
-        raise CalibrationError(msg)
-    lo = np.zeros(bx.size)
-    hi = np.ones(bx.size)
-    for _ in range(80):
-        out = ~inside(hi)
-        if out.all():
-            break
-        lo = np.where(out, lo, hi)
-        hi = np.where(out, hi, 2.0 * hi)
-    else:
-        msg = "linearized: the image has no edge in some direction"
-        raise CalibrationError(msg)
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        ok = inside(mid)
-        lo = np.where(ok, mid, lo)
-        hi = np.where(ok, hi, mid)
-    return float(np.max(1.0 / lo))

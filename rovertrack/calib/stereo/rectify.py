@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from rovertrack.calib.base import CameraModel, FloatArray
 from rovertrack.calib.cahv import CAHV
+from rovertrack.calib.image_edge import edge_pixels
 from rovertrack.errors import CalibrationError, ShapeError
 
 __all__ = ["RectifiedPair", "rectify_pair"]
@@ -62,17 +63,6 @@ def _centre_and_axis(model: CameraModel, name: str) -> tuple[FloatArray, FloatAr
     return c, a / na
 
 
-def _boundary_pixels(width: int, height: int, step: float = 1.0) -> FloatArray:
-    """Pixel centres along the image border (u = 0 .. width-1, v = 0 .. height-1), (N, 2)."""
-    u = np.append(np.arange(0.0, width - 1, step), width - 1.0)
-    v = np.append(np.arange(0.0, height - 1, step), height - 1.0)
-    top = np.column_stack([u, np.zeros_like(u)])
-    bottom = np.column_stack([u, np.full_like(u, height - 1.0)])
-    left = np.column_stack([np.zeros_like(v), v])
-    right = np.column_stack([np.full_like(v, width - 1.0), v])
-    return np.concatenate([top, bottom, left, right])
-
-
 def _rect_points(R: FloatArray, c: FloatArray, xy: FloatArray, range_m: float) -> FloatArray:
     """Points at ``range_m`` along the rays of normalised rectified coordinates ``xy`` (N, 2)."""
     d = np.column_stack([xy, np.ones(len(xy))]) @ R.T
@@ -99,7 +89,7 @@ def _border_xy(model: CameraModel, R: FloatArray, c: FloatArray, range_m: float)
 
     Rays that do not point forward (or do not unproject) give ``inf``.
     """
-    o, d = model.unproject(_boundary_pixels(model.width, model.height))
+    o, d = model.unproject(edge_pixels(model.width, model.height))
     r = _FAR_M if np.isinf(range_m) else range_m
     q = (o + r * d - c) @ R  # rectified-frame coordinates
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -198,7 +188,7 @@ def _fit_inverse_focal(
 
     # "inside": the largest rectified image whose border pixels all map inside both originals.
     # The first guess from the original borders is refined by bisection on the exact test.
-    border = _boundary_pixels(width, height) - np.array([(width - 1) / 2.0, (height - 1) / 2.0])
+    border = edge_pixels(width, height) - np.array([(width - 1) / 2.0, (height - 1) / 2.0])
 
     def fits(a: float) -> bool:
         return all(
